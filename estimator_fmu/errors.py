@@ -1,0 +1,57 @@
+"""Named exceptions of the estimator.
+
+Every error says which argument / cycle / quantity is at fault, the value received and what was
+expected, so a failed run never returns silent garbage.
+"""
+
+from __future__ import annotations
+
+
+class EstimatorError(Exception):
+    """Base class of every error raised by :mod:`estimator_fmu`."""
+
+
+class ShapeError(EstimatorError, ValueError):
+    """An array argument has the wrong shape.
+
+    The message names the argument, the shape received and the shape expected.
+    """
+
+    def __init__(self, argument: str, received: tuple, expected: str):
+        self.argument = argument
+        self.received = tuple(received)
+        self.expected = expected
+        super().__init__(f"{argument}: shape {self.received} does not match expected {expected}")
+
+
+class ConfigError(EstimatorError, ValueError):
+    """A configuration value is out of range (names the argument, value and expectation)."""
+
+    def __init__(self, argument: str, value: object, expected: str):
+        self.argument = argument
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{argument}: got {value!r}, expected {expected}")
+
+
+class CycleError(EstimatorError, FloatingPointError):
+    """Base of the errors raised inside a forecast-analysis cycle (carries ``cycle``, ``quantity``)."""
+
+    def __init__(self, cycle: int | None, quantity: str, detail: str):
+        self.cycle = cycle
+        self.quantity = quantity
+        self.detail = detail
+        where = "outside a cycle" if cycle is None else f"at cycle {cycle}"
+        super().__init__(f"{where}: {quantity}: {detail}")
+
+
+class NonFiniteEnsembleError(CycleError):
+    """NaN or inf appeared in an ensemble (forecast, observed or analysis)."""
+
+
+class SingularInnovationError(CycleError):
+    """The innovation matrix (Σ_YY + I_d, I_M + BᵀB) or the whitening Σ_y is singular."""
+
+
+class NonFiniteObservationError(CycleError):
+    """The measurement y holds ±inf (NaN is allowed: it marks a missing component)."""

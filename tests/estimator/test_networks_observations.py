@@ -1,0 +1,145 @@
+"""Network shapes, numpy fast path vs torch, masks/shadow geometry, operator composition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from estimator_fmu import observations as ob
+from estimator_fmu.fastpath import DenseStack, latent_dynamics, pressure_observation, rk4_from_torch
+from estimator_fmu.networks import LOADS_OUTPUTS, build_latent_model
+from estimator_fmu.summaries import summarize
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_latent_model(seed=3)
+
+
+def test_shapes_match_the_paper(model):
+    lin = lambda m: [(l.in_features, l.out_features) for l in m if isinstance(l, torch.nn.Linear)]  # noqa: E731,E501
+    assert lin(model.loads) == [(10, 64), (64, 64), (64, 32), (32, 15)]
+    assert lin(model.pressure) == [(10, 64), (64, 64), (64, 32), (32, 11)]
+    assert lin(model.forecast.rhs) == [(10, 128), (128, 256), (256, 128), (128, 10)]
+    x = torch.zeros(2, 10)
+    assert model.vorticity(x).shape == (2, 1, 120, 240)
+    convs = [m.out_channels for m in model.vorticity if isinstance(m, torch.nn.Conv2d)]
+    assert convs == [4, 4, 8, 8, 16, 16, 32, 32, 1]
+    assert model.forecast(x).shape == (2, 10)
+
+
+def test_seeded_and_global_rng_untouched():
+    torch.manual_seed(123)
+    a = torch.rand(1)
+    torch.manual_seed(123)
+    m1 = build_latent_model(seed=5)
+    b = torch.rand(1)
+    m2 = build_latent_model(seed=5)
+    assert torch.equal(a, b)
+    for p, q in zip(m1.loads.parameters(), m2.loads.parameters()):
+        assert torch.equal(p, q)
+    assert torch.all(m1.loads[0].bias == 0)
+
+
+def test_fastpath_matches_torch(model):
+    E = np.random.default_rng(0).standard_normal((37, 10)).astype(np.float32)
+    with torch.no_grad():
+        ref_cp = model.pressure(torch.from_numpy(E)).numpy()
+        ref_f = model.forecast(torch.from_numpy(E)).numpy()
+    np.testing.assert_allclose(DenseStack(model.pressure)(E), ref_cp, atol=2e-6)
+    np.testing.assert_allclose(rk4_from_torch(model.forecast)(E), ref_f, atol=2e-6)
+    np.testing.assert_allclose(pressure_observation(model).h(E), ref_cp, atol=2e-6)
+    np.testing.assert_allclose(ob.pressure(model.loads).h(E), ref_cp, atol=2e-6)
+    dyn = latent_dynamics(model)
+    np.testing.assert_allclose(dyn.f(E, 0.0), ref_f, atol=2e-6)
+    euler = build_latent_model(seed=3, method="euler")
+    with torch.no_grad():
+        ref_e = euler.forecast(torch.from_numpy(E)).numpy()
+    np.testing.assert_allclose(rk4_from_torch(euler.forecast)(E), ref_e, atol=2e-6)
+
+
+def test_grid_and_slices():
+    x, y = ob.crop_grid()
+    assert x.shape == (240,) and y.shape == (120,)
+    assert (x[0], x[-1], y[0], y[-1]) == (-1.5, 3.3, -1.2, 1.2)
+    m = ob.slice_mask([-0.3, 0.5, 1.1])
+    assert m.sum() == 3 * 120 and np.all(m.sum(axis=0)[m.any(axis=0)] == 120)
+    cols = np.flatnonzero(m.any(axis=0))
+    np.testing.assert_allclose(x[cols], [-0.3, 0.5, 1.1], atol=0.011)
+
+
+def test_naca_rotation_nose_up_is_clockwise():
+    p0, p = ob.naca0012(0.0), ob.naca0012(np.deg2rad(20))
+    le = np.argmin(p0[:, 0])
+    np.testing.assert_allclose(p0[le], [0, 0], atol=1e-12)
+    assert p[le, 1] > 0.08 and p[0, 1] < -0.25  # nose up, trailing edge down
+    np.testing.assert_allclose(np.max(p0[:, 1]), 0.06, atol=2e-4)  # 12 % thick
+    # the quarter-chord pivot does not move
+    np.testing.assert_allclose(ob.naca0012(0.7)[le] - [0.25, 0], np.array(
+        [[np.cos(0.7), np.sin(0.7)], [-np.sin(0.7), np.cos(0.7)]]) @ [-0.25, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("alpha_deg", [0.0, 20.0])
+def test_shadow_beneath_body_for_sheet_from_above(alpha_deg):
+    a = np.deg2rad(alpha_deg)
+    x, y = ob.crop_grid()
+    X, Y = np.meshgrid(x, y)
+    body, sh = ob.body_mask(a), ob.shadow_mask(a, "above")
+    assert body.sum() > 50 and np.all(sh[body])  # body is inside the masked region
+    poly = ob.naca0012(a)
+    # shadowed nodes lie under the body: within its x-extent and below its top
+    assert X[sh].min() >= poly[:, 0].min() - 1e-9 and X[sh].max() <= poly[:, 0].max() + 1e-9
+    assert Y[sh].max() <= poly[:, 1].max() + 1e-9
+    # every shadowed column reaches down to the bottom edge of the crop
+    assert np.all(sh[0, sh.any(axis=0)])
+    # nodes just above the body are lit
+    top = ob.naca0012(a)[np.argmax(poly[:, 1])]
+    j, i = np.argmin(abs(x - top[0])), np.searchsorted(y, top[1] + 0.05)
+    assert not sh[i, j]
+    below = ob.shadow_mask(a, "below")
+    assert np.all(below[body]) and Y[below & ~body].min() >= poly[:, 1].min() - 1e-9
+    assert ob.shadow_mask(a, -np.pi / 2).sum() == sh.sum()
+    piv = ob.piv_mask(a)
+    assert piv.sum() == 120 * 240 - sh.sum()
+    if alpha_deg == 20.0:
+        assert 2.0e4 < piv.sum() < 2.9e4  # d ≈ 2·10⁴ (paper §3.2)
+
+
+def test_concat_blocks_and_variances(model):
+    p = ob.pressure(model.loads)
+    v = ob.masked_vorticity(model.vorticity, ob.slice_mask([-0.3]))
+    h = ob.concat(p, v)
+    assert h.d == 131
+    assert h.blocks == (("pressure", slice(0, 11)), ("vorticity", slice(11, 131)))
+    np.testing.assert_array_equal(h.R.variances[:11], 1e-4)
+    np.testing.assert_array_equal(h.R.variances[11:], 1e-1)
+    E = np.random.default_rng(1).standard_normal((3, 10)).astype(np.float32)
+    Y = h.h(E)
+    np.testing.assert_allclose(Y[:, :11], p.h(E))
+    with torch.no_grad():
+        w = model.vorticity(torch.from_numpy(E)).numpy()[:, 0]
+    col = np.argmin(abs(ob.crop_grid()[0] + 0.3))
+    np.testing.assert_allclose(Y[:, 11:], w[:, :, col], atol=1e-6)
+
+
+def test_mask_errors():
+    with pytest.raises(ValueError, match=r"mask: shape \(10, 10\)"):
+        ob.masked_vorticity(None, np.ones((10, 10), bool))
+    with pytest.raises(ValueError, match="xs"):
+        ob.slice_mask([5.0])
+
+
+def test_summaries_one_pass_matches_numpy(model):
+    E = np.random.default_rng(2).standard_normal((50, 10)).astype(np.float64)
+    head = DenseStack(model.loads, np.float64, 64)
+    full = head(E).copy()
+    for batch in (7, 256):
+        s = summarize(E, lambda X: head(X).copy(), batch=batch)
+        np.testing.assert_allclose(s.mean, full.mean(0), atol=1e-12)
+        np.testing.assert_allclose(s.std, full.std(0, ddof=1), atol=1e-12)
+        np.testing.assert_allclose(s.upper - s.lower, 4 * full.std(0, ddof=1), atol=1e-12)
+    vort = ob.masked_vorticity(model.vorticity, np.ones((120, 240), bool), batch=8)
+    s = summarize(E[:10].astype(np.float32), vort.h, batch=4)
+    assert s.mean.shape == (120 * 240,) and np.all(s.std >= 0)
+    assert LOADS_OUTPUTS["CL"] == slice(11, 12)

@@ -256,8 +256,13 @@ class EnKF:
     def _update(self, E, Y, y, W, variant, rng) -> Array:
         M = E.shape[0]
         _, Af = anomalies(E)
-        muY, AY = anomalies(Y)
-        Bm = whiten(AY, W)
+        muY = Y.mean(axis=0)
+        Bm = Y - muY  # then scaled in place: Bm = (Y − μ_Y) Wᵀ / sqrt(M−1)
+        s = 1.0 / math.sqrt(M - 1)
+        if W.ndim == 1:
+            Bm *= W * s
+        else:
+            Bm = (Bm @ W.T) * s
         fast = variant is Variant.ES_ENKF and self.perturbations is Perturbations.ENSEMBLE
         if fast:
             dy = whiten((y - muY)[None, :], W)[0]

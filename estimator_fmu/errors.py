@@ -35,7 +35,7 @@ class ConfigError(EstimatorError, ValueError):
 
 
 class CycleError(EstimatorError, FloatingPointError):
-    """Base of the errors raised inside a forecast-analysis cycle (carries ``cycle``, ``quantity``)."""
+    """Base of errors raised inside a forecast-analysis cycle (``cycle``, ``quantity``)."""
 
     def __init__(self, cycle: int | None, quantity: str, detail: str):
         self.cycle = cycle

@@ -54,7 +54,7 @@ class DenseStack:
         if M > self.M_max:
             self._alloc(M)
         h = X
-        for (W, b, act), buf in zip(self.layers, self._buf):
+        for (W, b, act), buf in zip(self.layers, self._buf, strict=True):
             out = buf[:M]
             np.matmul(h, W, out=out)
             out += b

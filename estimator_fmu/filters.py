@@ -289,7 +289,8 @@ class EnKF:
         """Run cycles k = 1..K with measurements ``ys[k-1]``; returns means/stds (K+1, n)."""
         E = hmm.initial.sample(rng, M, self.dtype) if E0 is None else np.asarray(E0, self.dtype)
         _check_ensemble(E, hmm.dynamics.n, "E0")
-        means, stds, ens, infos = [E.mean(0)], [E.std(0, ddof=1)], [E] if keep_ensembles else None, []
+        means, stds, infos = [E.mean(0)], [E.std(0, ddof=1)], []
+        ens = [E] if keep_ensembles else None
         for k, y in enumerate(ys, start=1):
             E, info = self.cycle(E, y, hmm, k, rng)
             means.append(E.mean(0))

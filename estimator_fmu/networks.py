@@ -30,7 +30,7 @@ FIELD_SHAPE = (120, 240)  # (ny, nx) of the recorded crop
 def mlp(sizes: list[int]) -> nn.Sequential:
     """Dense layers with Tanh between them (none after the last)."""
     layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2:
             layers.append(nn.Tanh())

@@ -169,7 +169,7 @@ def concat(*observations: Observation) -> Observation:
     sizes = [o.d for o in observations]
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     blocks = []
-    for o, off in zip(observations, offsets):
+    for o, off in zip(observations, offsets[:-1], strict=True):
         for name, sl in o.blocks:
             blocks.append((name, slice(int(off + sl.start), int(off + sl.stop))))
     if all(o.R.is_diagonal for o in observations):

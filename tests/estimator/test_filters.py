@@ -21,7 +21,7 @@ from estimator_fmu import (
     SingularInnovationError,
     Variant,
 )
-from estimator_fmu.filters import es_enkf_gain, senkf_gain, whiten, anomalies
+from estimator_fmu.filters import anomalies, es_enkf_gain, senkf_gain, whiten
 
 
 # ----------------------------------------------------------------------- linear-Gaussian

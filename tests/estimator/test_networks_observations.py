@@ -37,7 +37,7 @@ def test_seeded_and_global_rng_untouched():
     b = torch.rand(1)
     m2 = build_latent_model(seed=5)
     assert torch.equal(a, b)
-    for p, q in zip(m1.loads.parameters(), m2.loads.parameters()):
+    for p, q in zip(m1.loads.parameters(), m2.loads.parameters(), strict=True):
         assert torch.equal(p, q)
     assert torch.all(m1.loads[0].bias == 0)
 

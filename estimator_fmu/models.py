@@ -57,7 +57,8 @@ class Covariance:
         ``variances[b]`` (e.g. 1e-4 for 11 pressure taps, 1e-1 for 120 vorticity points)."""
         if len(variances) != len(sizes):
             raise ShapeError("variances", (len(variances),), f"one per block ({len(sizes)})")
-        return cls(np.concatenate([np.full(int(s), float(v)) for v, s in zip(variances, sizes, strict=True)]))
+        parts = [np.full(int(s), float(v)) for v, s in zip(variances, sizes, strict=True)]
+        return cls(np.concatenate(parts))
 
     @property
     def p(self) -> int:

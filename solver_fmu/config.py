@@ -1,0 +1,290 @@
+"""Frozen, self-validating configuration of one flow case (MISSION §1 defaults).
+
+Units: lengths in chords c, times in c/U∞, velocities in U∞, angles in radians. The setup reads
+like the physics: grid → body → motion → gust → run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+
+from .errors import ConfigError
+
+#: Paper's recorded window, fixed in the inertial frame: (x_min, x_max, y_min, y_max).
+PAPER_CROP = (-1.5, 3.3, -1.2, 1.2)
+#: Paper's computational domain.
+PAPER_DOMAIN = (-2.0, 4.0, -2.0, 2.0)
+
+
+def _require(cond: bool, parameter: str, value: object, expected: str) -> None:
+    if not cond:
+        raise ConfigError(parameter, value, expected)
+
+
+def _finite(x: float) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x)
+
+
+class BodyKind(str, Enum):
+    NACA0012 = "naca0012"
+    CIRCLE = "circle"
+    ELLIPSE = "ellipse"
+    FLAT_PLATE = "flat_plate"
+
+
+@dataclass(frozen=True)
+class BodyConfig:
+    """Rigid body geometry. ``size`` is the chord (NACA, ellipse, plate) or the diameter
+    (circle). For the NACA 0012 the leading edge sits at ``center`` (the origin by default);
+    circle and ellipse are centred on ``center``; ``thickness`` is the minor/major axis ratio of
+    an ellipse (a flat plate is an ellipse of small thickness)."""
+
+    kind: BodyKind = BodyKind.NACA0012
+    size: float = 1.0
+    center: tuple[float, float] = (0.0, 0.0)
+    thickness: float = 0.12
+    spacing_factor: float = 1.4  # surface-point spacing in units of Δx
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kind", BodyKind(self.kind))
+        object.__setattr__(self, "center", tuple(float(c) for c in self.center))
+        _require(_finite(self.size) and self.size > 0, "body.size", self.size, "a positive length")
+        _require(
+            _finite(self.thickness) and 0 < self.thickness <= 1,
+            "body.thickness",
+            self.thickness,
+            "a ratio in (0, 1]",
+        )
+        _require(
+            _finite(self.spacing_factor) and 0.8 <= self.spacing_factor <= 2.0,
+            "body.spacing_factor",
+            self.spacing_factor,
+            "a surface spacing between 0.8 and 2.0 grid cells",
+        )
+
+
+class MotionKind(str, Enum):
+    FIXED = "fixed"  # α(t) = alpha0
+    RAMP = "ramp"  # Eldredge smooth ramp (MISSION §1)
+    TABLE = "table"  # α from a monotone-in-time table, cubic-spline interpolated
+    EXTERNAL = "external"  # α set from outside at each communication step (FMU input)
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Rigid pitch about ``pivot`` (nose-up positive, radians).
+
+    Ramp (Eldredge et al. 2009): α(t) = α₀ + (α̇₀/2a_s) ln[cosh(a_s(t−t_r))/cosh(a_s(t−t_r−Δt_r))]
+    + Δα/2 with Δt_r = Δα/α̇₀ and α̇₀ = 2K U∞/c. For ``TABLE`` give ``table_t`` (strictly
+    increasing) and ``table_alpha``. ``alpha_rate_bound`` bounds |α̇| for the time-step choice of
+    ``EXTERNAL`` motion (whose future is unknown)."""
+
+    kind: MotionKind = MotionKind.RAMP
+    alpha0: float = 0.0
+    delta_alpha: float = math.pi / 6
+    t_ramp: float = 1.0
+    K: float = 0.125
+    a_s: float = 11.0
+    pivot: tuple[float, float] = (0.25, 0.0)
+    table_t: tuple[float, ...] = ()
+    table_alpha: tuple[float, ...] = ()
+    alpha_rate_bound: float = 2.5
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kind", MotionKind(self.kind))
+        object.__setattr__(self, "pivot", tuple(float(c) for c in self.pivot))
+        object.__setattr__(self, "table_t", tuple(float(v) for v in self.table_t))
+        object.__setattr__(self, "table_alpha", tuple(float(v) for v in self.table_alpha))
+        for name in ("alpha0", "delta_alpha", "t_ramp", "K", "a_s", "alpha_rate_bound"):
+            value = getattr(self, name)
+            _require(_finite(value), f"motion.{name}", value, "a finite number")
+        _require(
+            abs(self.alpha0) <= math.pi / 2, "motion.alpha0", self.alpha0, "|α₀| ≤ π/2 rad"
+        )
+        if self.kind is MotionKind.RAMP:
+            _require(0 < self.K <= 5.0, "motion.K", self.K, "a pitch rate K in (0, 5]")
+            _require(self.a_s > 0, "motion.a_s", self.a_s, "a positive smoothing parameter")
+            _require(
+                abs(self.alpha0 + self.delta_alpha) <= math.pi / 2,
+                "motion.delta_alpha",
+                self.delta_alpha,
+                "α₀ + Δα within ±π/2 rad",
+            )
+        if self.kind is MotionKind.TABLE:
+            t, a = self.table_t, self.table_alpha
+            _require(len(t) >= 2, "motion.table_t", t, "at least two times")
+            _require(len(a) == len(t), "motion.table_alpha", len(a), f"{len(t)} values (as table_t)")
+            _require(
+                all(t1 > t0 for t0, t1 in zip(t, t[1:], strict=False)),
+                "motion.table_t",
+                t,
+                "strictly increasing times",
+            )
+            _require(all(map(_finite, a)), "motion.table_alpha", a, "finite angles")
+        _require(self.alpha_rate_bound >= 0, "motion.alpha_rate_bound", self.alpha_rate_bound, "≥ 0")
+
+    @property
+    def alpha_rate_nominal(self) -> float:
+        return 2.0 * self.K
+
+    def max_rate(self) -> float:
+        """Upper bound of |α̇| over the run (for the CFL-based time step)."""
+        if self.kind is MotionKind.FIXED:
+            return 0.0
+        if self.kind is MotionKind.RAMP:
+            return abs(self.alpha_rate_nominal) if self.delta_alpha != 0 else 0.0
+        if self.kind is MotionKind.TABLE:
+            t, a = self.table_t, self.table_alpha
+            return max(abs((a1 - a0) / (t1 - t0)) for t0, t1, a0, a1 in zip(t, t[1:], a, a[1:], strict=False)) * 1.5
+        return self.alpha_rate_bound
+
+
+@dataclass(frozen=True)
+class GustConfig:
+    """Gaussian body-force gust (MISSION §1):
+    F = ρU∞c² (D_x, D_y)/(π^{3/2} σ_x σ_y σ_t) exp[−(x−x₀)²/σ_x² − (y−y₀)²/σ_y² − (t−t₀)²/σ_t²]."""
+
+    Dx: float = 2.0
+    Dy: float = 0.0
+    sigma_x: float = 0.1
+    sigma_y: float = 0.1
+    sigma_t: float = 0.1
+    x0: float = -0.8
+    y0: float = 0.0
+    t0: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("Dx", "Dy", "sigma_x", "sigma_y", "sigma_t", "x0", "y0", "t0"):
+            value = getattr(self, name)
+            _require(_finite(value), f"gust.{name}", value, "a finite number")
+        for name in ("sigma_x", "sigma_y", "sigma_t"):
+            value = getattr(self, name)
+            _require(value > 0, f"gust.{name}", value, "a positive width")
+        _require(abs(self.Dx) <= 20 and abs(self.Dy) <= 20, "gust.Dy", self.Dy, "|D| ≤ 20")
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """One flow case. Defaults: the paper's NACA 0012 at Re = 100, Δx = 0.02, a K = 0.125 ramp,
+    no gust, 6 convective times, stored every 3 steps.
+
+    ``domain`` is the vorticity-carrying region (x_min, x_max, y_min, y_max) of the inertial
+    grid; the velocity is that of an unbounded fluid (lattice Green's function), so nothing
+    confines the flow at its edge: vorticity that leaves it is dropped.
+    ``dt`` None picks Δt = min(fourier·Re·Δx², cfl·Δx/U_ref) with U_ref = U∞ + max|α̇|·r_body.
+    """
+
+    reynolds: float = 100.0
+    dx: float = 0.02
+    domain: tuple[float, float, float, float] = PAPER_DOMAIN
+    crop: tuple[float, float, float, float] = PAPER_CROP
+    body: BodyConfig = field(default_factory=BodyConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    gust: GustConfig | None = None
+    t_final: float = 6.0
+    dt: float | None = None
+    cfl: float = 0.5
+    fourier: float = 0.5
+    store_every: int = 3
+    max_snapshots: int | None = None
+    sensors: tuple[float, ...] | None = None  # arc-length fractions; None = the 11 paper sensors
+    start: str = "steady"  # "steady" (precursor state at α₀) or "rest"
+    precursor_time: float = 20.0
+    freestream: tuple[float, float] = (1.0, 0.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "domain", tuple(float(v) for v in self.domain))
+        object.__setattr__(self, "crop", tuple(float(v) for v in self.crop))
+        object.__setattr__(self, "freestream", tuple(float(v) for v in self.freestream))
+        if self.sensors is not None:
+            object.__setattr__(self, "sensors", tuple(float(s) for s in self.sensors))
+        _require(_finite(self.reynolds) and self.reynolds > 0, "reynolds", self.reynolds, "Re > 0")
+        _require(self.reynolds <= 1e4, "reynolds", self.reynolds, "Re ≤ 10⁴ (2D laminar solver)")
+        _require(_finite(self.dx) and 0 < self.dx <= 0.2, "dx", self.dx, "0 < Δx ≤ 0.2 chords")
+        x0, x1, y0, y1 = self.domain
+        _require(len(self.domain) == 4 and x1 > x0 and y1 > y0, "domain", self.domain,
+                 "(x_min, x_max, y_min, y_max) with x_max > x_min and y_max > y_min")
+        n_cells = (x1 - x0) * (y1 - y0) / self.dx**2
+        _require(n_cells <= 4e6, "dx", self.dx, f"a grid of at most 4·10⁶ cells (got {n_cells:.3g})")
+        c0, c1, d0, d1 = self.crop
+        _require(c1 > c0 and d1 > d0 and c0 >= x0 and c1 <= x1 and d0 >= y0 and d1 <= y1,
+                 "crop", self.crop, f"a window inside the domain {self.domain}")
+        _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")
+        if self.dt is not None:
+            _require(_finite(self.dt) and 0 < self.dt <= 0.1, "dt", self.dt, "0 < Δt ≤ 0.1")
+        _require(0 < self.cfl <= 1.0, "cfl", self.cfl, "a CFL number in (0, 1]")
+        _require(0 < self.fourier <= 2.0, "fourier", self.fourier, "a Fourier number in (0, 2]")
+        _require(isinstance(self.store_every, int) and self.store_every >= 1,
+                 "store_every", self.store_every, "an integer ≥ 1")
+        if self.max_snapshots is not None:
+            _require(self.max_snapshots >= 1, "max_snapshots", self.max_snapshots, "≥ 1")
+        _require(self.start in ("steady", "rest"), "start", self.start, "'steady' or 'rest'")
+        _require(self.precursor_time > 0, "precursor_time", self.precursor_time, "> 0")
+        _require(math.hypot(*self.freestream) > 0, "freestream", self.freestream, "a nonzero U∞")
+        if self.sensors is not None:
+            _require(all(0 <= s < 1 for s in self.sensors), "sensors", self.sensors,
+                     "arc-length fractions in [0, 1) measured from the trailing edge over the upper side")
+        # The body must be resolved: at least ~5 cells across its thickness for the airfoil
+        # and 8 cells across a circle.
+        thickness = self.body.size * (1.0 if self.body.kind is BodyKind.CIRCLE else self.body.thickness)
+        min_cells = 8 if self.body.kind is BodyKind.CIRCLE else 5
+        if self.body.kind is not BodyKind.FLAT_PLATE:
+            _require(thickness / self.dx >= min_cells, "dx", self.dx,
+                     f"Δx ≤ {thickness / min_cells:.4g} to resolve the {self.body.kind.value} "
+                     f"({min_cells} cells across its thickness {thickness:.4g})")
+        if self.gust is not None:
+            g = self.gust
+            _require(x0 + 3 * g.sigma_x <= g.x0 <= x1 - 3 * g.sigma_x, "gust.x0", g.x0,
+                     f"a gust centre at least 3σ_x inside the domain x ∈ ({x0}, {x1})")
+            _require(y0 + 3 * g.sigma_y <= g.y0 <= y1 - 3 * g.sigma_y, "gust.y0", g.y0,
+                     f"a gust centre at least 3σ_y inside the domain y ∈ ({y0}, {y1})")
+            _require(g.sigma_x >= self.dx and g.sigma_y >= self.dx, "gust.sigma_x",
+                     (g.sigma_x, g.sigma_y), f"gust widths resolved by the grid (≥ Δx = {self.dx})")
+
+    # -- derived quantities -------------------------------------------------------------------
+    @property
+    def nu(self) -> float:
+        return math.hypot(*self.freestream) * self.body.size / self.reynolds
+
+    def replace(self, **changes: object) -> SolverConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        def conv(obj: object) -> object:
+            if dataclasses.is_dataclass(obj):
+                return {f.name: conv(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+            if isinstance(obj, Enum):
+                return obj.value
+            if isinstance(obj, tuple | list):
+                return [conv(v) for v in obj]
+            return obj
+
+        return conv(self)  # type: ignore[return-value]
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SolverConfig:
+        data = dict(data)
+        if "body" in data and isinstance(data["body"], dict):
+            data["body"] = BodyConfig(**data["body"])
+        if "motion" in data and isinstance(data["motion"], dict):
+            data["motion"] = MotionConfig(**data["motion"])
+        if data.get("gust") is not None and isinstance(data["gust"], dict):
+            data["gust"] = GustConfig(**data["gust"])
+        return cls(**data)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    def digest(self) -> str:
+        """Stable hash of every parameter (provenance, cache keys)."""
+        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+
+
+AlphaFunction = Callable[[float], float]
+Floats = Sequence[float]

@@ -1,0 +1,35 @@
+"""Named errors of the flow solver. Every message names the parameter, the value and what was
+expected, so a user can fix the call without reading the source."""
+
+from __future__ import annotations
+
+
+class SolverError(Exception):
+    """Base class of every error raised by :mod:`solver_fmu`."""
+
+
+class ConfigError(SolverError, ValueError):
+    """A configuration parameter is outside its allowed range or inconsistent with another."""
+
+    def __init__(self, parameter: str, value: object, expected: str) -> None:
+        self.parameter = parameter
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{parameter} = {value!r}: expected {expected}")
+
+
+class BlowUpError(SolverError, FloatingPointError):
+    """The solution became non-finite or violated the CFL bound during a run."""
+
+    def __init__(self, what: str, t: float, step: int, where: str) -> None:
+        self.t = t
+        self.step = step
+        super().__init__(f"{what} at t = {t:.6g} (step {step}) {where}")
+
+
+class StateError(SolverError, RuntimeError):
+    """A call was made in the wrong state (e.g. advancing backwards in time)."""
+
+
+class RestartFileError(SolverError, OSError):
+    """A saved state file is missing, corrupt or does not match the configuration."""

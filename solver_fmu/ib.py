@@ -1,0 +1,140 @@
+"""Immersed-boundary coupling: regularized delta function, interpolation E and regularization
+Eᵀ/h² between surface points and faces, and the dense Schur complement S_τ = E Curlᵀ(h²G∗h_τ)
+Curl Eᵀ/h² (point force → point velocity after a heat step τ) built on a local patch.
+
+Because G (the LGF) and h_τ (the exact discrete heat kernel) are translation invariant, the
+response of a compact source near the body is a convolution on a small patch around it, so
+S_τ is formed exactly by one batched patch FFT — cheap enough to rebuild every step while the
+body pitches through the grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft as sfft
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .grid import Grid
+from .lgf import circulant_embedding
+
+
+def roma_delta(r: np.ndarray) -> np.ndarray:
+    """Roma, Peskin & Berger (1999) 3-point regularized delta function (unit spacing)."""
+    r = np.abs(r)
+    out = np.zeros_like(r)
+    inner = r <= 0.5
+    outer = (r > 0.5) & (r < 1.5)
+    out[inner] = (1 + np.sqrt(1 - 3 * r[inner] ** 2)) / 3
+    ro = r[outer]
+    out[outer] = (5 - 3 * ro - np.sqrt(np.maximum(1 - 3 * (1 - ro) ** 2, 0.0))) / 6
+    return out
+
+
+def interpolation_matrix(points: np.ndarray, fx0: float, fy0: float, h: float, shape: tuple[int, int]) -> sp.csr_matrix:
+    """Sparse E: face values (flattened, C order, of a face array of ``shape`` whose entry
+    (i, j) sits at (fx0 + i h, fy0 + j h)) → values at ``points`` (N, 2)."""
+    n = len(points)
+    gx = (points[:, 0] - fx0) / h
+    gy = (points[:, 1] - fy0) / h
+    ix = np.floor(gx).astype(int)[:, None] + np.arange(-1, 3)[None, :]
+    iy = np.floor(gy).astype(int)[:, None] + np.arange(-1, 3)[None, :]
+    wx = roma_delta(gx[:, None] - ix)
+    wy = roma_delta(gy[:, None] - iy)
+    rows = np.repeat(np.arange(n), 16)
+    cols_i = np.repeat(ix, 4, axis=1)
+    cols_j = np.tile(iy, (1, 4))
+    w = (np.repeat(wx, 4, axis=1) * np.tile(wy, (1, 4))).ravel()
+    ci, cj = cols_i.ravel(), cols_j.ravel()
+    ok = (w != 0) & (ci >= 0) & (ci < shape[0]) & (cj >= 0) & (cj < shape[1])
+    if not np.all(ok | (w == 0)):
+        raise ValueError("a surface point is too close to the domain edge for its delta stencil")
+    return sp.csr_matrix((w[ok], (rows[ok], ci[ok] * shape[1] + cj[ok])), shape=(n, shape[0] * shape[1]))
+
+
+@dataclass
+class Coupling:
+    """E_u, E_v for the current body pose, and helpers to move between points and grid."""
+
+    grid: Grid
+    Eu: sp.csr_matrix
+    Ev: sp.csr_matrix
+
+    @classmethod
+    def at(cls, grid: Grid, points: np.ndarray) -> Coupling:
+        h = grid.h
+        Eu = interpolation_matrix(points, grid.x0, grid.y0 + 0.5 * h, h, (grid.nx, grid.ny - 1))
+        Ev = interpolation_matrix(points, grid.x0 + 0.5 * h, grid.y0, h, (grid.nx - 1, grid.ny))
+        return cls(grid, Eu, Ev)
+
+    def interpolate(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Velocity (N, 2) at the points."""
+        return np.stack([self.Eu @ u.ravel(), self.Ev @ v.ravel()], axis=1)
+
+    def regularize(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Force density on faces from point forces F (N, 2) (force on the fluid)."""
+        g = self.grid
+        inv_h2 = 1.0 / g.h**2
+        fu = (self.Eu.T @ F[:, 0]).reshape(g.nx, g.ny - 1) * inv_h2
+        fv = (self.Ev.T @ F[:, 1]).reshape(g.nx - 1, g.ny) * inv_h2
+        return fu, fv
+
+    def vorticity_source(self, F: np.ndarray) -> np.ndarray:
+        """Curl of the regularized point forces (node field)."""
+        return self.grid.curl(*self.regularize(F))
+
+
+def patch_bounds(grid: Grid, points: np.ndarray, margin: int = 4) -> tuple[int, int, int, int]:
+    h = grid.h
+    i0 = max(int(np.floor((points[:, 0].min() - grid.x0) / h)) - margin, 0)
+    i1 = min(int(np.ceil((points[:, 0].max() - grid.x0) / h)) + margin + 1, grid.nx)
+    j0 = max(int(np.floor((points[:, 1].min() - grid.y0) / h)) - margin, 0)
+    j1 = min(int(np.ceil((points[:, 1].max() - grid.y0) / h)) + margin + 1, grid.ny)
+    return i0, i1, j0, j1
+
+
+def schur_matrices(grid: Grid, points: np.ndarray, kernels: list[np.ndarray]) -> list[np.ndarray]:
+    """Dense S_τ (2N × 2N, ordering [F_x of all points, F_y of all points] → [u, v]) for each
+    kernel table K_τ[m, n] = (h² G ∗ h_τ)(m, n), m, n ≥ 0 (symmetric in sign)."""
+    i0, i1, j0, j1 = patch_bounds(grid, points)
+    sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
+    cp = Coupling.at(sub, points)
+    n = len(points)
+    # vorticity of every unit point force on the patch: (2N, px, py)
+    sources = np.empty((2 * n, sub.nx, sub.ny))
+    inv_h2 = 1.0 / grid.h**2
+    Eu, Ev = cp.Eu.toarray(), cp.Ev.toarray()
+    zeros_u = np.zeros((sub.nx, sub.ny - 1))
+    zeros_v = np.zeros((sub.nx - 1, sub.ny))
+    for k in range(n):
+        sources[k] = sub.curl(Eu[k].reshape(sub.nx, sub.ny - 1) * inv_h2, zeros_v)
+        sources[n + k] = sub.curl(zeros_u, Ev[k].reshape(sub.nx - 1, sub.ny) * inv_h2)
+    pshape = (sfft.next_fast_len(2 * sub.nx - 1, real=True), sfft.next_fast_len(2 * sub.ny - 1, real=True))
+    src_hat = sfft.rfft2(sources, s=pshape, axes=(1, 2))
+    out = []
+    for K in kernels:
+        k_hat = sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], pshape))
+        psi = sfft.irfft2(src_hat * k_hat, s=pshape, axes=(1, 2))[:, : sub.nx, : sub.ny]
+        u = (psi[:, :, 1:] - psi[:, :, :-1]) / grid.h
+        v = (psi[:, :-1, :] - psi[:, 1:, :]) / grid.h
+        S = np.empty((2 * n, 2 * n))
+        S[:n, :] = (Eu @ u.reshape(2 * n, -1).T)
+        S[n:, :] = (Ev @ v.reshape(2 * n, -1).T)
+        out.append(0.5 * (S + S.T))  # symmetric by construction; remove round-off asymmetry
+    return out
+
+
+class SchurSolver:
+    """Cholesky factors of the Schur complements for one body pose."""
+
+    def __init__(self, matrices: list[np.ndarray]) -> None:
+        self.factors = [sla.cho_factor(S, lower=False, check_finite=False) for S in matrices]
+        self.matrices = matrices
+
+    def solve(self, which: int, rhs: np.ndarray) -> np.ndarray:
+        """Point forces (N, 2) from a point-velocity right-hand side (N, 2)."""
+        n = len(rhs)
+        x = sla.cho_solve(self.factors[which], np.concatenate([rhs[:, 0], rhs[:, 1]]), check_finite=False)
+        return np.stack([x[:n], x[n:]], axis=1)

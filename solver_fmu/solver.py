@@ -1,0 +1,279 @@
+"""Assembly and driver: grid → body → motion → gust → system → run.
+
+Formulation: inertial frame, body moving through a fixed grid. The vorticity domain and the
+recorded crop are fixed in the inertial frame; the Schur complements of the no-slip constraint
+are rebuilt (exactly, by a patch FFT) whenever the body has moved, and reused while it holds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import correlate1d, map_coordinates
+from scipy.special import ive
+
+from . import __version__
+from .bodies import PAPER_SENSORS, make_body
+from .config import MotionKind, SolverConfig
+from .errors import BlowUpError, StateError
+from .grid import Grid
+from .gust import Gust
+from .ib import Coupling, SchurSolver, schur_matrices
+from .lgf import FreeSpacePoisson
+from .motion import Motion, pose, rotation
+from .stepper import System, if_herk_step
+
+
+def auto_time_step(cfg: SolverConfig, r_body: float) -> float:
+    """Δt = min(Fo·Re·Δx², cfl·Δx/U_ref), U_ref = |U∞| + max|α̇|·r_body (MISSION §7)."""
+    u_ref = math.hypot(*cfg.freestream) + cfg.motion.max_rate() * r_body
+    return min(cfg.fourier * cfg.reynolds * cfg.dx**2, cfg.cfl * cfg.dx / u_ref)
+
+
+def _heat_kernel_1d(a: float, tol: float = 1e-15) -> np.ndarray:
+    """e^{−2a} I_m(2a): the exact 1D lattice heat kernel, truncated below ``tol``."""
+    m = 1
+    while ive(m, 2 * a) > tol:
+        m += 1
+    return ive(np.arange(-m, m + 1), 2 * a)
+
+
+@dataclass
+class Diagnostics:
+    t: float
+    alpha: float
+    alpha_dot: float
+    cl: float
+    cd: float
+    cp: np.ndarray
+    vorticity: np.ndarray  # crop, (ny, nx), rows y
+
+
+@dataclass
+class SimulationResult:
+    config: SolverConfig
+    t: np.ndarray
+    alpha: np.ndarray
+    alpha_dot: np.ndarray
+    cl: np.ndarray
+    cd: np.ndarray
+    cp: np.ndarray
+    vorticity: np.ndarray
+    crop_x: np.ndarray
+    crop_y: np.ndarray
+    sensor_fractions: np.ndarray
+    dt_solver: float
+    dt_store: float
+    version: str = __version__
+    timings: dict = field(default_factory=dict)
+
+
+class Solver:
+    """A steppable flow case. ``advance(t_next)`` marches to the last solver step at or before
+    ``t_next``; ``diagnostics()`` evaluates the recorded quantities at the current state."""
+
+    def __init__(
+        self,
+        config: SolverConfig,
+        alpha_fn: Callable[[float], float] | None = None,
+        initial_vorticity: np.ndarray | None = None,
+    ) -> None:
+        self.config = cfg = config
+        self.grid = g = Grid.covering(cfg.domain, cfg.dx)
+        self.body = make_body(cfg.body, cfg.dx)
+        self.pivot = np.asarray(cfg.motion.pivot, float)
+        self.motion = Motion(cfg.motion, alpha_fn)
+        r_body = float(np.max(np.hypot(*(self.body.points - self.pivot).T)))
+        self.dt = cfg.dt if cfg.dt is not None else auto_time_step(cfg, r_body)
+        self.nu = cfg.nu
+        self.U = np.asarray(cfg.freestream, float)
+        self.poisson = FreeSpacePoisson(g.nx, g.ny, g.h)
+        self._pressure_poisson: FreeSpacePoisson | None = None
+        self._kernels1d = {
+            1: _heat_kernel_1d(self.nu * self.dt / 3 / g.h**2),
+            2: _heat_kernel_1d(2 * self.nu * self.dt / 3 / g.h**2),
+        }
+        # K_τ = h² G ∗ h_τ tables for the Schur complements (τ = Δt/3, 2Δt/3, 0)
+        self._schur_kernels = []
+        for a in (self.nu * self.dt / 3 / g.h**2, 2 * self.nu * self.dt / 3 / g.h**2, 0.0):
+            spec = self.poisson.symbol * self.poisson.heat_symbol(a)
+            self._schur_kernels.append(
+                np.fft.irfft2(spec, s=self.poisson.pshape)[: g.nx, : g.ny].copy()
+            )
+        self.gust = Gust(cfg.gust, g) if cfg.gust is not None else None
+        fr = cfg.sensors if cfg.sensors is not None else PAPER_SENSORS
+        self.sensor_fractions = np.asarray(fr, float)
+        self._sensor_pts0, self._sensor_nrm0 = self.body.at_arc(self.sensor_fractions)
+        self.probe_distance = 2.0 * g.h
+        c0, c1, d0, d1 = cfg.crop
+        self._crop_i = int(round((c0 - g.x0) / g.h))
+        self._crop_j = int(round((d0 - g.y0) / g.h))
+        self._crop_n = (int(round((c1 - c0) / g.h)), int(round((d1 - d0) / g.h)))
+        self.crop_x = c0 + g.h * np.arange(self._crop_n[0])
+        self.crop_y = d0 + g.h * np.arange(self._crop_n[1])
+        self.t = 0.0
+        self.step_index = 0
+        self._pose_alpha: float | None = None
+        self._coupling: Coupling | None = None
+        self._schur: SchurSolver | None = None
+        self.schur_builds = 0
+        self.omega = np.zeros((g.nx, g.ny)) if initial_vorticity is None else np.array(initial_vorticity, float)
+        if self.omega.shape != (g.nx, g.ny):
+            raise StateError(f"initial vorticity has shape {self.omega.shape}, expected {(g.nx, g.ny)}")
+        self.psi = self.poisson.solve(self.omega)
+        self.force_points = np.zeros((self.body.n, 2))  # last surface force on the fluid
+        self._system = System(self.heat, self.poisson.solve, self.rhs, self.constrain, self.mask)
+
+    # -- pieces the stepper uses ------------------------------------------------------------
+    def mask(self, w: np.ndarray) -> np.ndarray:
+        w[0, :] = w[-1, :] = 0.0
+        w[:, 0] = w[:, -1] = 0.0
+        return w
+
+    def heat(self, w: np.ndarray, which: int) -> np.ndarray:
+        k = self._kernels1d[which]
+        out = correlate1d(correlate1d(w, k, axis=0, mode="constant"), k, axis=1, mode="constant")
+        return self.mask(out)
+
+    def velocity(self, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.grid.velocity(psi, (self.U[0], self.U[1]))
+
+    def rhs(self, w: np.ndarray, psi: np.ndarray, t: float) -> np.ndarray:
+        u, v = self.velocity(psi)
+        qx, qy = self.grid.lamb(w, u, v)
+        r = self.grid.curl(qx, qy)
+        np.negative(r, out=r)
+        if self.gust is not None:
+            self.gust.add_vorticity_source(r, t)
+        return r
+
+    def body_state(self, t: float) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
+        kin = self.motion.kinematics(t)
+        pts, vel = pose(self.body.points, self.pivot, kin[0], kin[1])
+        return pts, vel, kin
+
+    def _operators_at(self, alpha: float, points: np.ndarray) -> tuple[Coupling, SchurSolver]:
+        if self._pose_alpha is None or abs(alpha - self._pose_alpha) > 1e-13:
+            self._coupling = Coupling.at(self.grid, points)
+            self._schur = SchurSolver(schur_matrices(self.grid, points, self._schur_kernels))
+            self._pose_alpha = alpha
+            self.schur_builds += 1
+        return self._coupling, self._schur
+
+    def constrain(self, z, psi_z, t, coeff, which):
+        pts, vel, kin = self.body_state(t)
+        coupling, schur = self._operators_at(kin[0], pts)
+        u, v = self.velocity(psi_z)
+        slip = vel - coupling.interpolate(u, v)
+        # schur index: kernels ordered (Δt/3, 2Δt/3, 0) ↔ which = 1, 2, 0
+        F = schur.solve({1: 0, 2: 1, 0: 2}[which], slip / coeff)
+        return F, coupling.vorticity_source(F)
+
+    # -- marching ---------------------------------------------------------------------------
+    def step(self) -> None:
+        w, psi, F = if_herk_step(self._system, self.omega, self.psi, self.t, self.dt)
+        self.step_index += 1
+        self.t = self.step_index * self.dt
+        self.omega, self.psi, self.force_points = w, psi, F
+
+    def check_health(self) -> None:
+        if not np.isfinite(self.omega).all():
+            bad = np.argwhere(~np.isfinite(self.omega))[0]
+            x, y = self.grid.xn[bad[0]], self.grid.yn[bad[1]]
+            raise BlowUpError("non-finite vorticity", self.t, self.step_index, f"first at (x, y) = ({x:.3f}, {y:.3f})")
+        u, v = self.velocity(self.psi)
+        iu = np.unravel_index(np.argmax(np.abs(u)), u.shape)
+        iv = np.unravel_index(np.argmax(np.abs(v)), v.shape)
+        cfl = max(abs(u[iu]), abs(v[iv])) * self.dt / self.grid.h
+        if cfl > 1.0:
+            where = iu if abs(u[iu]) >= abs(v[iv]) else iv
+            x, y = self.grid.xn[where[0]], self.grid.yn[where[1]]
+            raise BlowUpError(f"CFL number {cfl:.2f} > 1", self.t, self.step_index,
+                              f"at (x, y) ≈ ({x:.3f}, {y:.3f}); lower cfl or dt")
+
+    def advance(self, t_next: float) -> None:
+        if t_next < self.t - 1e-12:
+            raise StateError(f"advance(t_next = {t_next}) is behind the current time t = {self.t}")
+        n_target = int(math.floor(t_next / self.dt + 1e-9))
+        while self.step_index < n_target:
+            self.step()
+        self.check_health()
+
+    # -- diagnostics ------------------------------------------------------------------------
+    def body_force(self) -> np.ndarray:
+        """Force on the body (inertial axes): −Σ F_k plus the rate of change of the momentum of
+        the rigidly moving fluid inside the body, A(Ω̇ ẑ × r_c − Ω² r_c)."""
+        alpha, alpha_dot, alpha_ddot = self.motion.kinematics(self.t)
+        omega, omega_dot = -alpha_dot, -alpha_ddot
+        r_c = rotation(-alpha) @ (self.body.centroid - self.pivot)
+        internal = self.body.area * (omega_dot * np.array([-r_c[1], r_c[0]]) - omega**2 * r_c)
+        return -self.force_points.sum(axis=0) + internal
+
+    def coefficients(self) -> tuple[float, float]:
+        F = self.body_force()
+        speed = float(np.hypot(*self.U))
+        e_d = self.U / speed
+        e_l = np.array([-e_d[1], e_d[0]])
+        q = 0.5 * speed**2 * self.config.body.size
+        return float(F @ e_l / q), float(F @ e_d / q)
+
+    def pressure_field(self) -> np.ndarray:
+        """P_B − P_B∞ at cell centres (P_B = p + |u|²/2): ∇²P_B = ∇·(−ω×u + f_IB + F_gust)."""
+        g = self.grid
+        if self._pressure_poisson is None:
+            self._pressure_poisson = FreeSpacePoisson(g.nx - 1, g.ny - 1, g.h)
+        u, v = self.velocity(self.psi)
+        qx, qy = g.lamb(self.omega, u, v)
+        pts, _, kin = self.body_state(self.t)
+        coupling, _ = self._operators_at(kin[0], pts)
+        fu, fv = coupling.regularize(self.force_points)
+        sx, sy = fu - qx, fv - qy
+        if self.gust is not None:
+            gx, gy = self.gust.force(self.t)
+            sx, sy = sx + gx, sy + gy
+        source = g.divergence(sx, sy)
+        return self._pressure_poisson.solve(-source)
+
+    def surface_pressure(self, fractions: np.ndarray | None = None, distance: float | None = None) -> np.ndarray:
+        """Cp at arc-length fractions, probed ``distance`` outside the surface along its normal:
+        Cp = 2(P_B − P_B∞) + |U∞|² − |u|² (over |U∞|²)."""
+        g = self.grid
+        fr = self.sensor_fractions if fractions is None else np.asarray(fractions, float)
+        p0, n0 = (self._sensor_pts0, self._sensor_nrm0) if fractions is None else self.body.at_arc(fr)
+        alpha = self.motion.kinematics(self.t)[0]
+        R = rotation(-alpha)
+        d = self.probe_distance if distance is None else distance
+        probes = (p0 - self.pivot) @ R.T + self.pivot + d * (n0 @ R.T)
+        P = self.pressure_field()
+        cc = ((probes[:, 0] - g.x0) / g.h - 0.5, (probes[:, 1] - g.y0) / g.h - 0.5)
+        pb = map_coordinates(P, cc, order=1)
+        u, v = self.velocity(self.psi)
+        uu = map_coordinates(u, ((probes[:, 0] - g.x0) / g.h, (probes[:, 1] - g.y0) / g.h - 0.5), order=1)
+        vv = map_coordinates(v, ((probes[:, 0] - g.x0) / g.h - 0.5, (probes[:, 1] - g.y0) / g.h), order=1)
+        speed2 = float(self.U @ self.U)
+        return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2
+
+    def vorticity_crop(self) -> np.ndarray:
+        i, j = self._crop_i, self._crop_j
+        nx, ny = self._crop_n
+        return self.omega[i : i + nx, j : j + ny].T.copy()
+
+    def diagnostics(self) -> Diagnostics:
+        alpha, alpha_dot, _ = self.motion.kinematics(self.t)
+        cl, cd = self.coefficients()
+        return Diagnostics(self.t, alpha, alpha_dot, cl, cd, self.surface_pressure(), self.vorticity_crop())
+
+    def velocity_field(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) on the faces of the full grid."""
+        return self.velocity(self.psi)
+
+    def set_alpha_target(self, t_next: float, alpha_next: float) -> None:
+        """External (FMU) input: α reaches ``alpha_next`` at ``t_next``, linearly from now."""
+        self.motion.set_target(self.t, t_next, alpha_next)
+
+    @property
+    def is_external(self) -> bool:
+        return self.config.motion.kind is MotionKind.EXTERNAL

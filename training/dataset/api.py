@@ -1,0 +1,127 @@
+"""Entry points of the dataset factory: :func:`generate`, :func:`info`, :func:`validate`
+(``decompose`` lives in :mod:`training.dataset.decompose`)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from solver_fmu.config import SolverConfig
+
+from .plan import Job, Plan, plan_from_preset
+from .presets import Preset, get_preset
+from .reader import GustDataset, load_dataset
+from .runner import GenerationReport, Runner, run_plan
+
+
+def stored_duration(config: SolverConfig, n_snapshots: int) -> float | None:
+    """The run length that stores ``n_snapshots`` snapshots (the first at t = 0) with the
+    solver's own time-step rule, or None when the solver does not expose it."""
+    if config.dt is not None:
+        dt = config.dt
+    else:
+        try:
+            import numpy as np
+
+            from solver_fmu.bodies import make_body
+            from solver_fmu.solver import auto_time_step
+        except ImportError:
+            return None
+        body = make_body(config.body, config.dx)
+        r_body = float(np.max(np.hypot(*(body.points - np.asarray(config.motion.pivot)).T)))
+        dt = auto_time_step(config, r_body)
+    steps = (n_snapshots - 1) * config.store_every
+    return (steps + 0.5) * dt  # the solver marches floor(t_final/Δt) steps
+
+
+def long_enough(plan: Plan) -> Plan:
+    """Stretch ``t_final`` of every job whose Δt would store fewer than its ``max_snapshots``
+    within ``t_final`` (the paper keeps the first 250 snapshots of every case, so slow cases run
+    a little past 6 convective times; fast ones stop at 250 snapshots, before 6)."""
+    jobs = []
+    for j in plan.jobs:
+        cfg = j.config
+        if cfg.max_snapshots is not None:
+            need = stored_duration(cfg, cfg.max_snapshots)
+            if need is not None and need > cfg.t_final:
+                cfg = cfg.replace(t_final=round(need, 6))
+        jobs.append(Job(j.job_id, j.role, j.store, cfg, j.params, j.description))
+    return Plan(plan.name, tuple(jobs), plan.split, plan.meta)
+
+
+def build_plan(preset: str | Preset, *, n_cases: int | None = None,
+               seed: int | None = None) -> Plan:
+    return long_enough(plan_from_preset(get_preset(preset, n_cases=n_cases, seed=seed)))
+
+
+def precompute_steady_states(jobs: list[Job]) -> None:
+    """Compute the solver's cached steady precursor once per distinct α₀/grid, here, before the
+    workers start (otherwise every worker would compute the same one at the same time)."""
+    try:
+        from solver_fmu.run import precursor_config, steady_state
+    except ImportError:
+        return
+    seen = set()
+    for j in jobs:
+        if j.config.start != "steady":
+            continue
+        key = precursor_config(j.config).digest()
+        if key not in seen:
+            seen.add(key)
+            steady_state(j.config)
+
+
+def generate(preset: str | Preset = "paper", out: str | os.PathLike = "data/paper", *,
+             workers: int | None = None, scheduler: str | None = None,
+             n_cases: int | None = None, seed: int | None = None, limit: int | None = None,
+             runner: Runner | None = None, progress: bool = True,
+             retry_failed: bool = True) -> GenerationReport:
+    """Generate (or resume) a dataset. ``preset`` is ``paper``, ``fixed-alpha``, ``small`` or a
+    :class:`Preset`; ``n_cases`` / ``seed`` override the preset's. ``workers`` (default: the
+    CPU count) sizes the local process pool; ``scheduler`` ("tcp://host:8786") runs on an
+    existing Dask cluster instead. ``runner`` replaces the flow solver (tests). The same command
+    on the same folder resumes: finished runs are kept, unfinished and failed ones redone.
+    Returns a report; check ``report.ok`` and print ``report.summary()``."""
+    plan = build_plan(preset, n_cases=n_cases, seed=seed)
+    prepare = precompute_steady_states if runner is None and scheduler is None else None
+    return run_plan(plan, out, workers=workers, scheduler=scheduler, runner=runner,
+                    progress=progress, retry_failed=retry_failed, limit=limit, prepare=prepare)
+
+
+def validate(path: str | os.PathLike, deep: bool = True) -> GustDataset:
+    """Full validation (index, every store, every value finite); raises a named error."""
+    return load_dataset(path, deep=deep)
+
+
+def info(path: str | os.PathLike) -> dict:
+    """Summary of a dataset folder (works on an unfinished one too)."""
+    return load_dataset(path, validate=False, allow_incomplete=True).summary()
+
+
+def format_info(summary: dict) -> str:
+    s = summary
+    c = s["cases"]
+    lines = [
+        f"dataset {s['name']!r} at {s['path']} (plan {s['plan_digest']}, seed {s['seed']})",
+        f"  cases: {c['done']}/{c['planned']} done, {c['failed']} failed, {c['pending']} pending;"
+        f" references: {s['references']['done']}/{s['references']['planned']} done",
+        f"  split: " + ", ".join(f"{k} {v}" for k, v in s["split"].items()),
+        f"  snapshots per case: {s['snapshots_per_case']}; grid: {s['grid']}",
+        f"  size on disk: {s['bytes_on_disk'] / 1e6:.1f} MB"
+        + (f" ({s['bytes_per_case'] / 1e6:.2f} MB per case)" if s["bytes_per_case"] else ""),
+        f"  solver versions: {s['solver_versions']}",
+        "  parameters covered (min … max of finished cases | preset range):",
+    ]
+    for name, p in s["parameters"].items():
+        rng = p.get("range")
+        rng_s = f" | [{rng[0]:g}, {rng[1]:g}]" if rng else ""
+        lines.append(f"    {name:>9}: {p['min']:.4g} … {p['max']:.4g}{rng_s}")
+    for jid, msg in s["failed"].items():
+        lines.append(f"  FAILED {jid}: {msg}")
+    return "\n".join(lines)
+
+
+def dataset_size(path: str | os.PathLike) -> int:
+    from .store import du
+
+    return du(Path(path))

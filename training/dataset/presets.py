@@ -1,0 +1,274 @@
+"""Dataset presets and the Latin-hypercube sampling of the gust/ramp family (MISSION §1).
+
+A :class:`Preset` says which flow family is sampled (pitch-up ramp, or a fixed airfoil), over
+which parameter ranges, with which grid, duration and snapshot count, and with which seed. It
+turns into a :class:`~training.dataset.plan.Plan` (the list of solver runs) deterministically: the
+same preset and seed give the same configurations bit for bit.
+
+Sampled parameters (names used everywhere in the dataset):
+
+======  ==========================================  =====  ====================
+name    meaning                                     unit   paper range
+======  ==========================================  =====  ====================
+Dy      transverse gust amplitude D_y               1      [−2, 2]
+sigma   gust width σ = σ_x = σ_y                    c      [0.05, 0.2]
+y0      gust centre height y₀                       c      [−0.25, 0.25]
+t0      gust centre time t₀                         c/U∞   [0.3, 2.0]
+K       ramp pitch rate K = α̇₀ c / (2 U∞)           1      [0.125, 1.25]
+======  ==========================================  =====  ====================
+
+Fixed: D_x = 2.0, x₀ = −0.8 c, σ_t = 0.1 c/U∞, α₀ = 0, Δα = π/6, t_ramp = 1, a_s = 11.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+from scipy.stats import qmc
+
+from solver_fmu.config import GustConfig, MotionConfig, MotionKind, SolverConfig
+
+from .errors import PresetError
+
+#: Fixed gust values (MISSION §1).
+GUST_DX, GUST_X0, GUST_SIGMA_T = 2.0, -0.8, 0.1
+
+
+class Family(str, Enum):
+    """Which flow family a preset samples."""
+
+    PITCH_RAMP = "pitch-ramp"  # Eldredge ramp 0 → 30°, gust; the paper's main data set
+    FIXED_ALPHA = "fixed-alpha"  # airfoil held at α (paper §3.2 shadow-region study), gust
+
+
+@dataclass(frozen=True)
+class ParameterRange:
+    """One sampled parameter: uniform (Latin hypercube) over [low, high]."""
+
+    name: str
+    low: float
+    high: float
+    unit: str
+    description: str
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.high >= self.low):
+            raise PresetError(f"ranges.{self.name}", (self.low, self.high),
+                              "finite bounds with low ≤ high")
+
+
+PAPER_RANGES: tuple[ParameterRange, ...] = (
+    ParameterRange("Dy", -2.0, 2.0, "1", "transverse gust amplitude D_y"),
+    ParameterRange("sigma", 0.05, 0.2, "c", "gust width sigma_x = sigma_y"),
+    ParameterRange("y0", -0.25, 0.25, "c", "gust centre height y0"),
+    ParameterRange("t0", 0.3, 2.0, "c/U", "gust centre time t0"),
+    ParameterRange("K", 0.125, 1.25, "1", "ramp pitch rate K = alpha_dot0 c / (2 U)"),
+)
+GUST_PARAMETERS = ("Dy", "sigma", "y0", "t0")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A reproducible recipe for one dataset.
+
+    ``n_snapshots`` is the number of stored snapshots every case keeps (the first ones; the
+    paper keeps 250); the reader enforces it. ``dt`` None lets the solver pick its CFL step per
+    case (so each case has its own Δt, as in the paper). ``ramp_references`` adds, for every
+    case, the undisturbed ramp-only run with the same K (the "undisturbed path" the forecast
+    training starts from); ``steady_reference`` adds the fixed airfoil at α = 0 without a gust
+    (the equilibrium of the forecast's equilibrium loss).
+    """
+
+    name: str
+    family: Family
+    n_cases: int
+    seed: int
+    dx: float
+    t_final: float
+    n_snapshots: int | None
+    ranges: tuple[ParameterRange, ...] = PAPER_RANGES
+    store_every: int = 3
+    dt: float | None = None
+    alpha_deg: float = 20.0  # fixed-alpha family only
+    t_ramp: float = 1.0
+    precursor_time: float = 20.0
+    train_fraction: float = 0.7
+    ramp_references: bool = True
+    steady_reference: bool = True
+    description: str = ""
+    solver_options: dict = field(default_factory=dict)  # extra SolverConfig fields
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "family", Family(self.family))
+        object.__setattr__(self, "ranges", tuple(self.ranges))
+        if not (isinstance(self.n_cases, int) and self.n_cases >= 1):
+            raise PresetError("n_cases", self.n_cases, "an integer ≥ 1")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise PresetError("seed", self.seed, "an integer ≥ 0")
+        if self.n_snapshots is not None and self.n_snapshots < 1:
+            raise PresetError("n_snapshots", self.n_snapshots, "≥ 1 or None")
+        if not 0.0 < self.train_fraction < 1.0:
+            raise PresetError("train_fraction", self.train_fraction, "a fraction in (0, 1)")
+        names = [r.name for r in self.ranges]
+        needed = set(self.parameter_names)
+        if set(names) != needed:
+            raise PresetError("ranges", names, f"exactly the parameters {sorted(needed)}")
+
+    # -- what is sampled ----------------------------------------------------------------------
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        if self.family is Family.PITCH_RAMP:
+            return GUST_PARAMETERS + ("K",)
+        return GUST_PARAMETERS
+
+    def range_of(self, name: str) -> ParameterRange:
+        for r in self.ranges:
+            if r.name == name:
+                return r
+        raise PresetError("parameter", name, f"one of {self.parameter_names}")
+
+    def sample(self) -> list[dict[str, float]]:
+        """Latin-hypercube sample of the case parameters (seeded; same seed → same bits)."""
+        ranges = [self.range_of(n) for n in self.parameter_names]
+        unit = qmc.LatinHypercube(d=len(ranges), rng=np.random.default_rng(self.seed)).random(
+            self.n_cases
+        )
+        low = np.array([r.low for r in ranges])
+        high = np.array([r.high for r in ranges])
+        values = low + unit * (high - low)  # qmc.scale refuses low == high; this does not
+        return [
+            {r.name: float(v) for r, v in zip(ranges, row, strict=True)} for row in values
+        ]
+
+    def split(self, case_ids: list[str]) -> dict[str, list[str]]:
+        """Case-wise train/test split (seeded from ``seed``, independent of the sample)."""
+        rng = np.random.default_rng([self.seed, 7001])
+        order = rng.permutation(len(case_ids))
+        n_train = int(round(self.train_fraction * len(case_ids)))
+        n_train = min(max(n_train, 1), len(case_ids) - 1) if len(case_ids) > 1 else len(case_ids)
+        train = sorted(case_ids[i] for i in order[:n_train])
+        test = sorted(case_ids[i] for i in order[n_train:])
+        return {"train": train, "test": test}
+
+    # -- solver configurations ----------------------------------------------------------------
+    def _base(self, motion: MotionConfig, gust: GustConfig | None) -> SolverConfig:
+        return SolverConfig(
+            dx=self.dx,
+            t_final=self.t_final,
+            dt=self.dt,
+            store_every=self.store_every,
+            max_snapshots=self.n_snapshots,
+            motion=motion,
+            gust=gust,
+            start="steady",
+            precursor_time=self.precursor_time,
+            **self.solver_options,
+        )
+
+    def gust(self, p: dict[str, float]) -> GustConfig:
+        return GustConfig(Dx=GUST_DX, Dy=p["Dy"], sigma_x=p["sigma"], sigma_y=p["sigma"],
+                          sigma_t=GUST_SIGMA_T, x0=GUST_X0, y0=p["y0"], t0=p["t0"])
+
+    def ramp(self, K: float) -> MotionConfig:
+        return MotionConfig(kind=MotionKind.RAMP, alpha0=0.0, delta_alpha=math.pi / 6,
+                            t_ramp=self.t_ramp, K=K, a_s=11.0)
+
+    def fixed(self, alpha_deg: float) -> MotionConfig:
+        return MotionConfig(kind=MotionKind.FIXED, alpha0=math.radians(alpha_deg))
+
+    def case_config(self, p: dict[str, float]) -> SolverConfig:
+        motion = self.ramp(p["K"]) if self.family is Family.PITCH_RAMP else self.fixed(
+            self.alpha_deg)
+        return self._base(motion, self.gust(p))
+
+    def ramp_only_config(self, K: float) -> SolverConfig:
+        return self._base(self.ramp(K), None)
+
+    def undisturbed_config(self, alpha_deg: float) -> SolverConfig:
+        return self._base(self.fixed(alpha_deg), None)
+
+    # -- bookkeeping --------------------------------------------------------------------------
+    def replace(self, **changes: object) -> Preset:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["family"] = self.family.value
+        d["ranges"] = [dataclasses.asdict(r) for r in self.ranges]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Preset:
+        d = dict(d)
+        d["ranges"] = tuple(ParameterRange(**r) for r in d["ranges"])
+        return cls(**d)
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(
+        name="paper",
+        family=Family.PITCH_RAMP,
+        n_cases=100,
+        seed=2025,
+        dx=0.02,
+        t_final=6.0,
+        n_snapshots=250,
+        description="MISSION §1: 100 LHS cases of a pitch-up ramp (K) through a gust, Δx = 0.02, "
+                    "every 3rd step stored, first 250 snapshots",
+    ),
+    "fixed-alpha": Preset(
+        name="fixed-alpha",
+        family=Family.FIXED_ALPHA,
+        n_cases=100,
+        seed=2026,
+        dx=0.02,
+        t_final=10.0,
+        n_snapshots=500,
+        # Δt_s fixed so that 500 snapshots every 3 steps span exactly 10 convective times.
+        dt=10.0 / (500 * 3),
+        alpha_deg=20.0,
+        ramp_references=False,
+        ranges=tuple(r for r in PAPER_RANGES if r.name != "K"),
+        description="paper §3.2: airfoil fixed at α = 20°, same gust family, 500 snapshots "
+                    "over 10 convective times",
+    ),
+    "small": Preset(
+        name="small",
+        family=Family.PITCH_RAMP,
+        n_cases=4,
+        seed=7,
+        dx=0.024,
+        t_final=1.0,
+        n_snapshots=None,
+        t_ramp=0.3,
+        precursor_time=2.0,
+        # a smaller vorticity-carrying domain (still around the paper's crop) for speed
+        solver_options={"domain": (-1.6, 3.4, -1.3, 1.3)},
+        ranges=(
+            ParameterRange("Dy", -2.0, 2.0, "1", "transverse gust amplitude D_y"),
+            ParameterRange("sigma", 0.08, 0.2, "c", "gust width sigma_x = sigma_y"),
+            ParameterRange("y0", -0.25, 0.25, "c", "gust centre height y0"),
+            ParameterRange("t0", 0.2, 0.5, "c/U", "gust centre time t0"),
+            ParameterRange("K", 0.125, 1.25, "1", "ramp pitch rate K = alpha_dot0 c / (2 U)"),
+        ),
+        description="test preset: coarse grid (Δx = 0.024, the coarsest the solver accepts for the NACA 0012), smaller domain, 4 cases, 1 convective time, ramp at "
+                    "t = 0.3 and gusts at t₀ ∈ [0.2, 0.5] so both act inside the window",
+    ),
+}
+
+
+def get_preset(preset: str | Preset, **overrides: object) -> Preset:
+    """Look up a preset by name (or pass one through) and apply non-None overrides."""
+    if isinstance(preset, Preset):
+        base = preset
+    else:
+        try:
+            base = PRESETS[preset]
+        except KeyError:
+            raise PresetError("preset", preset, f"one of {sorted(PRESETS)}") from None
+    changes = {k: v for k, v in overrides.items() if v is not None}
+    return base.replace(**changes) if changes else base

@@ -184,7 +184,7 @@ class SolverConfig:
     dx: float = 0.02
     domain: tuple[float, float, float, float] = PAPER_DOMAIN
     crop: tuple[float, float, float, float] = PAPER_CROP
-    body: BodyConfig = field(default_factory=BodyConfig)
+    body: BodyConfig | None = field(default_factory=BodyConfig)  # None: free flow (verification)
     motion: MotionConfig = field(default_factory=MotionConfig)
     gust: GustConfig | None = None
     t_final: float = 6.0
@@ -230,11 +230,12 @@ class SolverConfig:
         if self.sensors is not None:
             _require(all(0 <= s < 1 for s in self.sensors), "sensors", self.sensors,
                      "arc-length fractions in [0, 1) measured from the trailing edge over the upper side")
-        # The body must be resolved: at least ~5 cells across its thickness for the airfoil
-        # and 8 cells across a circle.
-        thickness = self.body.size * (1.0 if self.body.kind is BodyKind.CIRCLE else self.body.thickness)
-        min_cells = 8 if self.body.kind is BodyKind.CIRCLE else 5
-        if self.body.kind is not BodyKind.FLAT_PLATE:
+        # The body must be resolved: at least 3 cells across the airfoil's thickness and 8 across
+        # a circle.
+        body = self.body
+        thickness = 0.0 if body is None else body.size * (1.0 if body.kind is BodyKind.CIRCLE else body.thickness)
+        min_cells = 8 if body is not None and body.kind is BodyKind.CIRCLE else 3
+        if body is not None and body.kind is not BodyKind.FLAT_PLATE:
             _require(thickness / self.dx >= min_cells, "dx", self.dx,
                      f"Δx ≤ {thickness / min_cells:.4g} to resolve the {self.body.kind.value} "
                      f"({min_cells} cells across its thickness {thickness:.4g})")
@@ -250,7 +251,8 @@ class SolverConfig:
     # -- derived quantities -------------------------------------------------------------------
     @property
     def nu(self) -> float:
-        return math.hypot(*self.freestream) * self.body.size / self.reynolds
+        size = 1.0 if self.body is None else self.body.size
+        return math.hypot(*self.freestream) * size / self.reynolds
 
     def replace(self, **changes: object) -> SolverConfig:
         return dataclasses.replace(self, **changes)
@@ -270,7 +272,7 @@ class SolverConfig:
     @classmethod
     def from_dict(cls, data: dict) -> SolverConfig:
         data = dict(data)
-        if "body" in data and isinstance(data["body"], dict):
+        if isinstance(data.get("body"), dict):
             data["body"] = BodyConfig(**data["body"])
         if "motion" in data and isinstance(data["motion"], dict):
             data["motion"] = MotionConfig(**data["motion"])

@@ -83,10 +83,10 @@ class Solver:
     ) -> None:
         self.config = cfg = config
         self.grid = g = Grid.covering(cfg.domain, cfg.dx)
-        self.body = make_body(cfg.body, cfg.dx)
+        self.body = make_body(cfg.body, cfg.dx) if cfg.body is not None else None
         self.pivot = np.asarray(cfg.motion.pivot, float)
         self.motion = Motion(cfg.motion, alpha_fn)
-        r_body = float(np.max(np.hypot(*(self.body.points - self.pivot).T)))
+        r_body = 0.0 if self.body is None else float(np.max(np.hypot(*(self.body.points - self.pivot).T)))
         self.dt = cfg.dt if cfg.dt is not None else auto_time_step(cfg, r_body)
         self.nu = cfg.nu
         self.U = np.asarray(cfg.freestream, float)
@@ -105,8 +105,9 @@ class Solver:
             )
         self.gust = Gust(cfg.gust, g) if cfg.gust is not None else None
         fr = cfg.sensors if cfg.sensors is not None else PAPER_SENSORS
-        self.sensor_fractions = np.asarray(fr, float)
-        self._sensor_pts0, self._sensor_nrm0 = self.body.at_arc(self.sensor_fractions)
+        self.sensor_fractions = np.asarray(fr if self.body is not None else (), float)
+        if self.body is not None:
+            self._sensor_pts0, self._sensor_nrm0 = self.body.at_arc(self.sensor_fractions)
         self.probe_distance = 2.0 * g.h
         c0, c1, d0, d1 = cfg.crop
         self._crop_i = int(round((c0 - g.x0) / g.h))
@@ -124,7 +125,7 @@ class Solver:
         if self.omega.shape != (g.nx, g.ny):
             raise StateError(f"initial vorticity has shape {self.omega.shape}, expected {(g.nx, g.ny)}")
         self.psi = self.poisson.solve(self.omega)
-        self.force_points = np.zeros((self.body.n, 2))  # last surface force on the fluid
+        self.force_points = np.zeros((0 if self.body is None else self.body.n, 2))  # on the fluid
         self._system = System(self.heat, self.poisson.solve, self.rhs, self.constrain, self.mask)
 
     # -- pieces the stepper uses ------------------------------------------------------------
@@ -164,6 +165,8 @@ class Solver:
         return self._coupling, self._schur
 
     def constrain(self, z, psi_z, t, coeff, which):
+        if self.body is None:
+            return self.force_points, np.zeros_like(z)
         pts, vel, kin = self.body_state(t)
         coupling, schur = self._operators_at(kin[0], pts)
         u, v = self.velocity(psi_z)
@@ -204,6 +207,8 @@ class Solver:
 
     # -- diagnostics ------------------------------------------------------------------------
     def body_force(self) -> np.ndarray:
+        if self.body is None:
+            return np.zeros(2)
         """Force on the body (inertial axes): −Σ F_k plus the rate of change of the momentum of
         the rigidly moving fluid inside the body, A(Ω̇ ẑ × r_c − Ω² r_c)."""
         alpha, alpha_dot, alpha_ddot = self.motion.kinematics(self.t)
@@ -227,10 +232,12 @@ class Solver:
             self._pressure_poisson = FreeSpacePoisson(g.nx - 1, g.ny - 1, g.h)
         u, v = self.velocity(self.psi)
         qx, qy = g.lamb(self.omega, u, v)
-        pts, _, kin = self.body_state(self.t)
-        coupling, _ = self._operators_at(kin[0], pts)
-        fu, fv = coupling.regularize(self.force_points)
-        sx, sy = fu - qx, fv - qy
+        sx, sy = -qx, -qy
+        if self.body is not None:
+            pts, _, kin = self.body_state(self.t)
+            coupling, _ = self._operators_at(kin[0], pts)
+            fu, fv = coupling.regularize(self.force_points)
+            sx, sy = sx + fu, sy + fv
         if self.gust is not None:
             gx, gy = self.gust.force(self.t)
             sx, sy = sx + gx, sy + gy
@@ -238,6 +245,8 @@ class Solver:
         return self._pressure_poisson.solve(-source)
 
     def surface_pressure(self, fractions: np.ndarray | None = None, distance: float | None = None) -> np.ndarray:
+        if self.body is None:
+            return np.zeros(0)
         """Cp at arc-length fractions, probed ``distance`` outside the surface along its normal:
         Cp = 2(P_B − P_B∞) + |U∞|² − |u|² (over |U∞|²)."""
         g = self.grid
@@ -277,3 +286,10 @@ class Solver:
     @property
     def is_external(self) -> bool:
         return self.config.motion.kind is MotionKind.EXTERNAL
+
+
+def simulate(config: SolverConfig, progress: bool = False, alpha_fn: Callable[[float], float] | None = None) -> SimulationResult:
+    """Run one case (see :func:`solver_fmu.run.simulate`)."""
+    from .run import simulate as _simulate
+
+    return _simulate(config, progress=progress, alpha_fn=alpha_fn)

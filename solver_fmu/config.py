@@ -192,6 +192,7 @@ class SolverConfig:
     cfl: float = 0.5
     fourier: float = 0.5
     store_every: int = 3
+    store_interval: float | None = None  # if set, store every round(store_interval/Δt) steps
     max_snapshots: int | None = None
     sensors: tuple[float, ...] | None = None  # arc-length fractions; None = the 11 paper sensors
     start: str = "steady"  # "steady" (precursor state at α₀) or "rest"
@@ -222,6 +223,9 @@ class SolverConfig:
         _require(0 < self.fourier <= 2.0, "fourier", self.fourier, "a Fourier number in (0, 2]")
         _require(isinstance(self.store_every, int) and self.store_every >= 1,
                  "store_every", self.store_every, "an integer ≥ 1")
+        if self.store_interval is not None:
+            _require(_finite(self.store_interval) and 0 < self.store_interval <= self.t_final,
+                     "store_interval", self.store_interval, f"0 < interval ≤ t_final = {self.t_final}")
         if self.max_snapshots is not None:
             _require(self.max_snapshots >= 1, "max_snapshots", self.max_snapshots, "≥ 1")
         _require(self.start in ("steady", "rest"), "start", self.start, "'steady' or 'rest'")

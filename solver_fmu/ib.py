@@ -138,3 +138,91 @@ class SchurSolver:
         n = len(rhs)
         x = sla.cho_solve(self.factors[which], np.concatenate([rhs[:, 0], rhs[:, 1]]), check_finite=False)
         return np.stack([x[:n], x[n:]], axis=1)
+
+
+class PatchOperator:
+    """Matrix-free S_τ x for the current pose, by one patch FFT per application."""
+
+    def __init__(self, grid: Grid, points: np.ndarray, kernels: list[np.ndarray], cache: dict) -> None:
+        i0, i1, j0, j1 = patch_bounds(grid, points)
+        self.sub = sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
+        self.cp = Coupling.at(sub, points)
+        self.pshape = (sfft.next_fast_len(2 * sub.nx - 1, real=True), sfft.next_fast_len(2 * sub.ny - 1, real=True))
+        key = (sub.nx, sub.ny)
+        if key not in cache:
+            cache[key] = [sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], self.pshape)) for K in kernels]
+        self.k_hat = cache[key]
+        self.n = len(points)
+
+    def apply(self, which: int, x: np.ndarray) -> np.ndarray:
+        n, sub = self.n, self.sub
+        w = self.cp.vorticity_source(np.stack([x[:n], x[n:]], axis=1))
+        psi = sfft.irfft2(sfft.rfft2(w, s=self.pshape) * self.k_hat[which], s=self.pshape)[: sub.nx, : sub.ny]
+        vel = self.cp.interpolate(*sub.velocity(psi))
+        return np.concatenate([vel[:, 0], vel[:, 1]])
+
+
+class MovingSchurSolver:
+    """Schur solves for a body that moves through the grid: exact dense factors at a reference
+    pose, used as the preconditioner of conjugate gradients on the current pose's S_τ (SPD).
+    The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations."""
+
+    def __init__(self, grid: Grid, kernels: list[np.ndarray], rtol: float = 1e-9,
+                 max_iter_before_rebuild: int = 10) -> None:
+        self.grid, self.kernels, self.rtol = grid, kernels, rtol
+        self.max_iter = max_iter_before_rebuild
+        self.reference: SchurSolver | None = None
+        self.current: PatchOperator | None = None
+        self.current_is_reference = False
+        self._kcache: dict = {}
+        self.builds = 0
+        self.iterations: list[int] = []
+
+    def set_pose(self, points: np.ndarray) -> None:
+        self.current = PatchOperator(self.grid, points, self.kernels, self._kcache)
+        self._points = points
+        if self.reference is None:
+            self._rebuild()
+        else:
+            self.current_is_reference = False
+
+    def _rebuild(self) -> None:
+        self.reference = SchurSolver(schur_matrices(self.grid, self._points, self.kernels))
+        self.current_is_reference = True
+        self.builds += 1
+
+    def solve(self, which: int, rhs: np.ndarray) -> np.ndarray:
+        if self.current_is_reference:
+            return self.reference.solve(which, rhs)
+        n = len(rhs)
+        b = np.concatenate([rhs[:, 0], rhs[:, 1]])
+        x, iters = self._pcg(which, b)
+        self.iterations.append(iters)
+        if iters > self.max_iter:  # the body has moved far from the reference: refactor
+            self._rebuild()
+        return np.stack([x[:n], x[n:]], axis=1)
+
+    def _precondition(self, which: int, r: np.ndarray) -> np.ndarray:
+        return sla.cho_solve(self.reference.factors[which], r, check_finite=False)
+
+    def _pcg(self, which: int, b: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray, int]:
+        x = self._precondition(which, b)
+        r = b - self.current.apply(which, x)
+        bnorm = np.linalg.norm(b)
+        if bnorm == 0:
+            return x, 0
+        z = self._precondition(which, r)
+        p = z.copy()
+        rz = r @ z
+        for k in range(1, max_iter + 1):
+            if np.linalg.norm(r) <= self.rtol * bnorm:
+                return x, k - 1
+            Ap = self.current.apply(which, p)
+            alpha = rz / (p @ Ap)
+            x += alpha * p
+            r -= alpha * Ap
+            z = self._precondition(which, r)
+            rz_new = r @ z
+            p = z + (rz_new / rz) * p
+            rz = rz_new
+        return x, max_iter

@@ -132,7 +132,10 @@ def simulate(config: SolverConfig, progress: bool = False, alpha_fn: Callable[[f
         rec["cp"].append(d.cp)
         rec["vorticity"].append(d.vorticity.astype(np.float32))
 
-    _march(solver, config.t_final, progress, "simulate", store, config.store_every, config.max_snapshots)
+    every = config.store_every
+    if config.store_interval is not None:
+        every = max(1, int(round(config.store_interval / solver.dt)))
+    _march(solver, config.t_final, progress, "simulate", store, every, config.max_snapshots)
     t_end = time.perf_counter()
     return SimulationResult(
         config=config,
@@ -147,7 +150,7 @@ def simulate(config: SolverConfig, progress: bool = False, alpha_fn: Callable[[f
         crop_y=solver.crop_y,
         sensor_fractions=solver.sensor_fractions,
         dt_solver=solver.dt,
-        dt_store=solver.dt * config.store_every,
+        dt_store=solver.dt * every,
         timings={"precursor_s": t_pre - t_start, "setup_s": t_setup - t_pre, "march_s": t_end - t_setup,
                  "steps": solver.step_index, "schur_builds": solver.schur_builds},
     )

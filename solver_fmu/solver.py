@@ -21,15 +21,27 @@ from .config import MotionKind, SolverConfig
 from .errors import BlowUpError, StateError
 from .grid import Grid
 from .gust import Gust
-from .ib import Coupling, SchurSolver, schur_matrices
+from .ib import Coupling, MovingSchurSolver
 from .lgf import FreeSpacePoisson
 from .motion import Motion, pose, rotation
 from .stepper import System, if_herk_step
 
+#: Peak gust-induced speed per unit peak impulse density |D|/(π σ_x σ_y); measured 0.12 for
+#: σ = 0.1, D = (2, 2) at Re = 100 (peak |u| ≈ 11.6 U∞), rounded up.
+GUST_SPEED_FACTOR = 0.15
+
+
+def gust_speed(cfg: SolverConfig) -> float:
+    g = cfg.gust
+    if g is None:
+        return 0.0
+    return GUST_SPEED_FACTOR * math.hypot(g.Dx, g.Dy) / (math.pi * g.sigma_x * g.sigma_y)
+
 
 def auto_time_step(cfg: SolverConfig, r_body: float) -> float:
-    """Δt = min(Fo·Re·Δx², cfl·Δx/U_ref), U_ref = |U∞| + max|α̇|·r_body (MISSION §7)."""
-    u_ref = math.hypot(*cfg.freestream) + cfg.motion.max_rate() * r_body
+    """Δt = min(Fo·Re·Δx², cfl·Δx/U_ref) (MISSION §7) with U_ref = |U∞| + max|α̇|·r_body + the
+    estimated peak gust-induced speed: the paper's gusts drive velocities of ~10 U∞."""
+    u_ref = math.hypot(*cfg.freestream) + cfg.motion.max_rate() * r_body + gust_speed(cfg)
     return min(cfg.fourier * cfg.reynolds * cfg.dx**2, cfg.cfl * cfg.dx / u_ref)
 
 
@@ -119,8 +131,9 @@ class Solver:
         self.step_index = 0
         self._pose_alpha: float | None = None
         self._coupling: Coupling | None = None
-        self._schur: SchurSolver | None = None
-        self.schur_builds = 0
+        self._schur = MovingSchurSolver(g, self._schur_kernels)
+        # a pose change below this angle moves no surface point by more than 1e-9 Δx
+        self._pose_tol = 1e-9 * g.h / max(r_body, g.h)
         self.omega = np.zeros((g.nx, g.ny)) if initial_vorticity is None else np.array(initial_vorticity, float)
         if self.omega.shape != (g.nx, g.ny):
             raise StateError(f"initial vorticity has shape {self.omega.shape}, expected {(g.nx, g.ny)}")
@@ -156,12 +169,15 @@ class Solver:
         pts, vel = pose(self.body.points, self.pivot, kin[0], kin[1])
         return pts, vel, kin
 
-    def _operators_at(self, alpha: float, points: np.ndarray) -> tuple[Coupling, SchurSolver]:
-        if self._pose_alpha is None or abs(alpha - self._pose_alpha) > 1e-13:
+    @property
+    def schur_builds(self) -> int:
+        return self._schur.builds
+
+    def _operators_at(self, alpha: float, points: np.ndarray) -> tuple[Coupling, MovingSchurSolver]:
+        if self._pose_alpha is None or abs(alpha - self._pose_alpha) > self._pose_tol:
             self._coupling = Coupling.at(self.grid, points)
-            self._schur = SchurSolver(schur_matrices(self.grid, points, self._schur_kernels))
+            self._schur.set_pose(points)
             self._pose_alpha = alpha
-            self.schur_builds += 1
         return self._coupling, self._schur
 
     def constrain(self, z, psi_z, t, coeff, which):

@@ -1,0 +1,141 @@
+"""`latentgust` command line. Angles on the command line are in degrees; everything else in
+chord/free-stream units. Subcommands: ``simulate`` (one flow case); later stages add theirs."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+#: MISSION §5.1 / paper Fig. 4 combined case (ramp K = 0.125 + gust)
+FIG4_GUST = dict(Dy=-1.92, sigma=0.15, y0=-0.12, t0=1.0)
+
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="run one flow case (solver_fmu)",
+                       description="Run one flow case and write its data file and figure.")
+    p.add_argument("--case", choices=["default", "fig4"], default="default",
+                   help="start from a preset: 'default' (config defaults, no gust) or 'fig4' "
+                        "(paper Fig. 4: K=0.125 ramp + gust D_y=-1.92, σ=0.15, y₀=-0.12, t₀=1)")
+    g = p.add_argument_group("flow and grid")
+    g.add_argument("--re", type=float, help="Reynolds number U∞c/ν (default 100)")
+    g.add_argument("--dx", type=float, help="grid spacing Δx/c (default 0.02)")
+    g.add_argument("--domain", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"))
+    g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")
+    g.add_argument("--dt", type=float, help="solver time step (default: from the CFL bound)")
+    g.add_argument("--cfl", type=float)
+    g.add_argument("--store-every", type=int, help="store every N solver steps (default 3)")
+    g.add_argument("--store-interval", type=float, help="store every Δt_store (overrides --store-every)")
+    g.add_argument("--max-snapshots", type=int)
+    g.add_argument("--start", choices=["steady", "rest"])
+    g.add_argument("--precursor-time", type=float)
+    b = p.add_argument_group("body")
+    b.add_argument("--body", choices=["naca0012", "circle", "ellipse", "flat_plate"])
+    b.add_argument("--body-size", type=float, help="chord or diameter")
+    b.add_argument("--body-center", type=float, nargs=2)
+    b.add_argument("--body-thickness", type=float, help="ellipse axis ratio")
+    m = p.add_argument_group("motion (angles in degrees)")
+    m.add_argument("--motion", choices=["ramp", "fixed", "table"])
+    m.add_argument("--alpha0", type=float)
+    m.add_argument("--delta-alpha", type=float)
+    m.add_argument("--t-ramp", type=float)
+    m.add_argument("--K", type=float, help="pitch rate K = α̇₀c/(2U∞)")
+    m.add_argument("--a-s", type=float)
+    m.add_argument("--pivot", type=float, nargs=2)
+    m.add_argument("--alpha-table", type=Path, help="CSV with columns t, alpha_deg (motion=table)")
+    q = p.add_argument_group("gust (Gaussian body force)")
+    q.add_argument("--gust", action=argparse.BooleanOptionalAction, default=None)
+    for name in ("Dx", "Dy", "sigma", "sigma-x", "sigma-y", "sigma-t", "x0", "y0", "t0"):
+        q.add_argument(f"--{name}", type=float, dest=f"g_{name.replace('-', '_')}")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", type=Path, help="data file (.h5 or .nc)")
+    o.add_argument("--plot", type=Path, help="figure (.png)")
+    o.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_simulate)
+
+
+def build_config(args: argparse.Namespace):
+    import dataclasses
+
+    import numpy as np
+
+    from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
+
+    def pick(**kw):
+        return {k: v for k, v in kw.items() if v is not None}
+
+    cfg = SolverConfig()
+    gust = None
+    if args.case == "fig4":
+        gust = GustConfig(Dy=FIG4_GUST["Dy"], sigma_x=FIG4_GUST["sigma"], sigma_y=FIG4_GUST["sigma"],
+                          y0=FIG4_GUST["y0"], t0=FIG4_GUST["t0"])
+    deg = math.radians
+    body = BodyConfig(**pick(kind=args.body, size=args.body_size,
+                             center=tuple(args.body_center) if args.body_center else None,
+                             thickness=args.body_thickness))
+    motion_kw = pick(kind=args.motion, alpha0=None if args.alpha0 is None else deg(args.alpha0),
+                     delta_alpha=None if args.delta_alpha is None else deg(args.delta_alpha),
+                     t_ramp=args.t_ramp, K=args.K, a_s=args.a_s,
+                     pivot=tuple(args.pivot) if args.pivot else None)
+    if args.alpha_table is not None:
+        table = np.loadtxt(args.alpha_table, delimiter=",", ndmin=2, comments="#")
+        motion_kw.update(kind="table", table_t=tuple(table[:, 0]), table_alpha=tuple(np.radians(table[:, 1])))
+    motion = MotionConfig(**motion_kw)
+    gust_kw = pick(Dx=args.g_Dx, Dy=args.g_Dy, sigma_x=args.g_sigma_x if args.g_sigma_x is not None else args.g_sigma,
+                   sigma_y=args.g_sigma_y if args.g_sigma_y is not None else args.g_sigma,
+                   sigma_t=args.g_sigma_t, x0=args.g_x0, y0=args.g_y0, t0=args.g_t0)
+    if args.gust is True or (args.gust is None and gust_kw):
+        gust = dataclasses.replace(gust, **gust_kw) if gust is not None else GustConfig(**gust_kw)
+    elif args.gust is False:
+        gust = None
+    return cfg.replace(body=body, motion=motion, gust=gust, **pick(
+        reynolds=args.re, dx=args.dx, domain=tuple(args.domain) if args.domain else None, t_final=args.t_final,
+        dt=args.dt, cfl=args.cfl, store_every=args.store_every, store_interval=args.store_interval,
+        max_snapshots=args.max_snapshots, start=args.start, precursor_time=args.precursor_time))
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from solver_fmu.plotting import plot_result
+    from solver_fmu.run import save_result, simulate
+
+    cfg = build_config(args)
+    result = simulate(cfg, progress=not args.quiet)
+    tm = result.timings
+    print(f"simulated {result.t[-1]:.3f} convective times in {tm['steps']} steps (Δt = {result.dt_solver:.5g}); "
+          f"{len(result.t)} snapshots; precursor {tm['precursor_s']:.1f} s, set-up {tm['setup_s']:.1f} s, "
+          f"march {tm['march_s']:.1f} s")
+    print(f"C_L ∈ [{result.cl.min():.3f}, {result.cl.max():.3f}], C_D ∈ [{result.cd.min():.3f}, {result.cd.max():.3f}]")
+    if args.out:
+        print(f"data   → {save_result(result, args.out)}")
+    if args.plot:
+        print(f"figure → {plot_result(result, args.plot)}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="latentgust", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_simulate(sub)
+    try:  # the dataset stage registers itself when present
+        from training.dataset.cli import add_subparser as add_dataset
+    except ImportError:
+        add_dataset = None
+    if add_dataset is not None:
+        add_dataset(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from solver_fmu.errors import SolverError
+
+    args = make_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SolverError as err:
+        print(f"latentgust: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -60,7 +60,8 @@ def _dense_contour(cfg: BodyConfig, k: int = 8000) -> np.ndarray:
         yu = naca_thickness(x, 0.12)
         upper = np.stack([x, yu], axis=1)
         lower = np.stack([x[::-1], -yu[::-1]], axis=1)[1:]  # LE → TE
-        pts = np.vstack([upper, lower]) * cfg.size
+        te_mid = np.array([[1.0, 0.0]])  # start at the TE midpoint: s = P/2 is the LE exactly
+        pts = np.vstack([te_mid, upper, lower]) * cfg.size
         return pts + c
     theta = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
     if cfg.kind is BodyKind.CIRCLE:

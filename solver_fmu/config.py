@@ -230,7 +230,6 @@ class SolverConfig:
             _require(self.max_snapshots >= 1, "max_snapshots", self.max_snapshots, "≥ 1")
         _require(self.start in ("steady", "rest"), "start", self.start, "'steady' or 'rest'")
         _require(self.precursor_time > 0, "precursor_time", self.precursor_time, "> 0")
-        _require(math.hypot(*self.freestream) > 0, "freestream", self.freestream, "a nonzero U∞")
         if self.sensors is not None:
             _require(all(0 <= s < 1 for s in self.sensors), "sensors", self.sensors,
                      "arc-length fractions in [0, 1) measured from the trailing edge over the upper side")
@@ -255,8 +254,9 @@ class SolverConfig:
     # -- derived quantities -------------------------------------------------------------------
     @property
     def nu(self) -> float:
+        """ν = U c/Re with U = |U∞| (or 1 for fluid at rest) and c the body size."""
         size = 1.0 if self.body is None else self.body.size
-        return math.hypot(*self.freestream) * size / self.reynolds
+        return (math.hypot(*self.freestream) or 1.0) * size / self.reynolds
 
     def replace(self, **changes: object) -> SolverConfig:
         return dataclasses.replace(self, **changes)

@@ -30,7 +30,7 @@ class Motion:
         self._fn = alpha_fn
         self._spline = None
         if cfg.kind is MotionKind.TABLE:
-            self._spline = CubicSpline(cfg.table_t, cfg.table_alpha, bc_type="clamped")
+            self._spline = CubicSpline(cfg.table_t, cfg.table_alpha, bc_type="not-a-knot")
         self._ext = (0.0, cfg.alpha0, math.inf, cfg.alpha0)  # (t_a, α_a, t_b, α_b)
 
     # -- external input -------------------------------------------------------------------
@@ -62,8 +62,8 @@ class Motion:
         if c.kind is MotionKind.FIXED:
             return c.alpha0, 0.0, 0.0
         if c.kind is MotionKind.RAMP:
-            rate = c.alpha_rate_nominal
-            dur = c.delta_alpha / rate
+            rate = math.copysign(c.alpha_rate_nominal, c.delta_alpha)  # nose-down ramps: α̇₀ < 0
+            dur = c.delta_alpha / rate if c.delta_alpha else 0.0
             a, s1, s2 = c.a_s, c.a_s * (t - c.t_ramp), c.a_s * (t - c.t_ramp - dur)
             alpha = c.alpha0 + rate / (2 * a) * (_logcosh(s1) - _logcosh(s2)) + 0.5 * c.delta_alpha
             dalpha = 0.5 * rate * (math.tanh(s1) - math.tanh(s2))

@@ -41,7 +41,7 @@ def gust_speed(cfg: SolverConfig) -> float:
 def auto_time_step(cfg: SolverConfig, r_body: float) -> float:
     """Δt = min(Fo·Re·Δx², cfl·Δx/U_ref) (MISSION §7) with U_ref = |U∞| + max|α̇|·r_body + the
     estimated peak gust-induced speed: the paper's gusts drive velocities of ~10 U∞."""
-    u_ref = math.hypot(*cfg.freestream) + cfg.motion.max_rate() * r_body + gust_speed(cfg)
+    u_ref = max(math.hypot(*cfg.freestream) + cfg.motion.max_rate() * r_body + gust_speed(cfg), 1e-12)
     return min(cfg.fourier * cfg.reynolds * cfg.dx**2, cfg.cfl * cfg.dx / u_ref)
 
 
@@ -235,8 +235,8 @@ class Solver:
 
     def coefficients(self) -> tuple[float, float]:
         F = self.body_force()
-        speed = float(np.hypot(*self.U))
-        e_d = self.U / speed
+        speed = float(np.hypot(*self.U)) or 1.0  # fluid at rest: unit reference speed along x
+        e_d = self.U / speed if self.U.any() else np.array([1.0, 0.0])
         e_l = np.array([-e_d[1], e_d[0]])
         q = 0.5 * speed**2 * self.config.body.size
         return float(F @ e_l / q), float(F @ e_d / q)
@@ -278,7 +278,7 @@ class Solver:
         u, v = self.velocity(self.psi)
         uu = map_coordinates(u, ((probes[:, 0] - g.x0) / g.h, (probes[:, 1] - g.y0) / g.h - 0.5), order=1)
         vv = map_coordinates(v, ((probes[:, 0] - g.x0) / g.h - 0.5, (probes[:, 1] - g.y0) / g.h), order=1)
-        speed2 = float(self.U @ self.U)
+        speed2 = float(self.U @ self.U) or 1.0
         return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2
 
     def vorticity_crop(self) -> np.ndarray:

@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: setup
-	$(BIN)/latentgust simulate --out results/default_case.h5 --plot results/default_case.png
+	$(BIN)/latentgust simulate --case fig4 --out results/default_case.h5 --plot results/default_case.png
 
 test: setup
 	$(BIN)/pytest -q -m "not slow" --timeout=1200

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver_fmu.errors import BlowUpError
+from training.dataset.api import solver_time_step
 
 
 @dataclass
@@ -37,9 +38,9 @@ NX, NY = 24, 12  # a tiny crop grid
 
 
 def fake_result(config, n_steps: int | None = None) -> FakeResult:
-    dt_solver = 0.01 / (1.0 + (config.motion.K if config.motion.kind.value == "ramp" else 0.0))
+    dt_solver = solver_time_step(config)  # the real solver's rule, so t_final logic is tested
     dt_store = dt_solver * config.store_every
-    k = int(config.t_final / dt_store) + 1
+    k = int(np.floor(config.t_final / dt_solver + 1e-9)) // config.store_every + 1
     if config.max_snapshots is not None:
         k = min(k, config.max_snapshots)
     if n_steps is not None:

@@ -14,22 +14,28 @@ from .reader import GustDataset, load_dataset
 from .runner import GenerationReport, Runner, run_plan
 
 
+def solver_time_step(config: SolverConfig) -> float | None:
+    """Δt_s the solver will use for ``config`` (its own rule), or None if it does not say."""
+    if config.dt is not None:
+        return config.dt
+    try:
+        import numpy as np
+
+        from solver_fmu.bodies import make_body
+        from solver_fmu.solver import auto_time_step
+    except ImportError:
+        return None
+    body = make_body(config.body, config.dx)
+    r_body = float(np.max(np.hypot(*(body.points - np.asarray(config.motion.pivot)).T)))
+    return auto_time_step(config, r_body)
+
+
 def stored_duration(config: SolverConfig, n_snapshots: int) -> float | None:
     """The run length that stores ``n_snapshots`` snapshots (the first at t = 0) with the
     solver's own time-step rule, or None when the solver does not expose it."""
-    if config.dt is not None:
-        dt = config.dt
-    else:
-        try:
-            import numpy as np
-
-            from solver_fmu.bodies import make_body
-            from solver_fmu.solver import auto_time_step
-        except ImportError:
-            return None
-        body = make_body(config.body, config.dx)
-        r_body = float(np.max(np.hypot(*(body.points - np.asarray(config.motion.pivot)).T)))
-        dt = auto_time_step(config, r_body)
+    dt = solver_time_step(config)
+    if dt is None:
+        return None
     steps = (n_snapshots - 1) * config.store_every
     return (steps + 0.5) * dt  # the solver marches floor(t_final/Δt) steps
 
@@ -49,9 +55,30 @@ def long_enough(plan: Plan) -> Plan:
     return Plan(plan.name, tuple(jobs), plan.split, plan.meta)
 
 
+def align_ramp_references(plan: Plan) -> Plan:
+    """Give each ramp-only reference its case's Δt_s and t_final, so that reference and case
+    share one time grid snapshot for snapshot (the solver's Δt also depends on the gust, which
+    the reference lacks)."""
+    by_id = {j.job_id: j for j in plan.jobs}
+    jobs = []
+    for j in plan.jobs:
+        case = by_id.get(j.params.get("case", "")) if j.job_id.startswith("ramp_only_") else None
+        if case is not None:
+            dt = solver_time_step(case.config)
+            if dt is not None:
+                j = Job(j.job_id, j.role, j.store,
+                        j.config.replace(dt=dt, t_final=case.config.t_final), j.params,
+                        j.description)
+        jobs.append(j)
+    return Plan(plan.name, tuple(jobs), plan.split, plan.meta)
+
+
 def build_plan(preset: str | Preset, *, n_cases: int | None = None,
                seed: int | None = None) -> Plan:
-    return long_enough(plan_from_preset(get_preset(preset, n_cases=n_cases, seed=seed)))
+    """The preset's plan, with every run long enough for its snapshot count and each ramp-only
+    reference on its case's time grid."""
+    plan = plan_from_preset(get_preset(preset, n_cases=n_cases, seed=seed))
+    return align_ramp_references(long_enough(plan))
 
 
 def precompute_steady_states(jobs: list[Job]) -> None:

@@ -239,24 +239,27 @@ PRESETS: dict[str, Preset] = {
     "small": Preset(
         name="small",
         family=Family.PITCH_RAMP,
-        n_cases=4,
+        n_cases=3,
         seed=7,
         dx=0.024,
-        t_final=1.0,
-        n_snapshots=None,
-        t_ramp=0.3,
-        precursor_time=2.0,
-        # a smaller vorticity-carrying domain (still around the paper's crop) for speed
-        solver_options={"domain": (-1.6, 3.4, -1.3, 1.3)},
+        t_final=0.4,
+        n_snapshots=40,
+        t_ramp=0.15,
+        precursor_time=1.0,
         ranges=(
-            ParameterRange("Dy", -2.0, 2.0, "1", "transverse gust amplitude D_y"),
-            ParameterRange("sigma", 0.08, 0.2, "c", "gust width sigma_x = sigma_y"),
-            ParameterRange("y0", -0.25, 0.25, "c", "gust centre height y0"),
-            ParameterRange("t0", 0.2, 0.5, "c/U", "gust centre time t0"),
-            ParameterRange("K", 0.125, 1.25, "1", "ramp pitch rate K = alpha_dot0 c / (2 U)"),
+            ParameterRange("Dy", -1.0, 1.0, "1", "transverse gust amplitude D_y"),
+            ParameterRange("sigma", 0.1, 0.13, "c", "gust width sigma_x = sigma_y"),
+            ParameterRange("y0", -0.2, 0.2, "c", "gust centre height y0"),
+            ParameterRange("t0", 0.1, 0.25, "c/U", "gust centre time t0"),
+            ParameterRange("K", 0.5, 1.25, "1", "ramp pitch rate K = alpha_dot0 c / (2 U)"),
         ),
-        description="test preset: coarse grid (Δx = 0.024, the coarsest the solver accepts for the NACA 0012), smaller domain, 4 cases, 1 convective time, ramp at "
-                    "t = 0.3 and gusts at t₀ ∈ [0.2, 0.5] so both act inside the window",
+        # a smaller domain and crop around the airfoil, and a smaller CFL number (the solver's
+        # time step does not see the gust's induced velocity)
+        solver_options={"domain": (-1.2, 2.4, -0.9, 0.9), "crop": (-1.0, 2.2, -0.7, 0.7),
+                        "cfl": 0.25},
+        description="test preset (minutes on 2 cores): Δx = 0.024 (the coarsest the solver "
+                    "accepts for the NACA 0012), small domain, 3 cases of 40 snapshots, ramp "
+                    "at t = 0.15, gusts at t₀ ∈ [0.1, 0.25], fast ramps K ∈ [0.5, 1.25]",
     ),
 }
 

@@ -238,7 +238,7 @@ def _iter_local(jobs, root, runner, workers):
 def _iter_dask(jobs, root, runner, scheduler):
     from distributed import Client, as_completed
 
-    with Client(scheduler, set_as_default=False) as client:
+    with Client(scheduler) as client:
         futures = {client.submit(execute_job, j, root, runner, pure=False,
                                  key=f"latentgust-{j.job_id}-{os.getpid()}-{time.time_ns()}"): j
                    for j in jobs}
@@ -309,8 +309,7 @@ def run_plan(plan: Plan, out: str | os.PathLike, *, workers: int | None = None,
         try:
             for outcome in outcomes:
                 entry = index["jobs"][outcome.job_id]
-                entry.update(status=outcome.status, error=outcome.error,
-                             elapsed_s=round(outcome.elapsed_s, 3))
+                entry.update(status=outcome.status, error=outcome.error)
                 if outcome.status == "done":
                     entry.update(nbytes=outcome.nbytes, n_snapshots=outcome.n_snapshots,
                                  solver_version=outcome.solver_version,

@@ -162,6 +162,9 @@ def store_digest(path: Path) -> str | None:
 def remove_stale_temporaries(root: Path) -> list[Path]:
     """Delete ``.tmp-*`` stores left by a killed run (call only while holding the lock)."""
     removed = []
+    for p in Path(root).glob(f".{INDEX}{TMP_MARK}*"):  # an index write cut short
+        p.unlink(missing_ok=True)
+        removed.append(p)
     for sub in ("cases", "references"):
         d = Path(root) / sub
         if d.is_dir():

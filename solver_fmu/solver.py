@@ -281,6 +281,32 @@ class Solver:
         speed2 = float(self.U @ self.U) or 1.0
         return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2
 
+    def traction_force(self, n_points: int | None = None, distance: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(pressure force, viscous force) on the body, integrated from the surface pressure and
+        the wall shear μ(ω_w − 2Ω)(ẑ × n) at ``n_points`` evenly spaced surface points; ω_w is
+        extrapolated linearly from probes 2Δx and 3Δx outside the surface. An independent check
+        of the forcing-based force :meth:`body_force`."""
+        g = self.grid
+        n = n_points or 4 * self.body.n
+        fr = (np.arange(n) + 0.5) / n
+        ds = self.body.perimeter / n
+        cp = self.surface_pressure(fr, distance)
+        p0, n0 = self.body.at_arc(fr)
+        alpha, alpha_dot, _ = self.motion.kinematics(self.t)
+        R = rotation(-alpha)
+        normals = n0 @ R.T
+        base = (p0 - self.pivot) @ R.T + self.pivot
+        speed2 = float(self.U @ self.U) or 1.0
+        f_pressure = -(0.5 * speed2 * cp[:, None] * normals).sum(axis=0) * ds
+        w = []
+        for d in (2.0 * g.h, 3.0 * g.h):
+            q = base + d * normals
+            w.append(map_coordinates(self.omega, ((q[:, 0] - g.x0) / g.h, (q[:, 1] - g.y0) / g.h), order=1))
+        omega_wall = 3.0 * w[0] - 2.0 * w[1]
+        tangent = np.stack([-normals[:, 1], normals[:, 0]], axis=1)  # ẑ × n
+        f_viscous = (self.nu * (omega_wall - 2.0 * (-alpha_dot))[:, None] * tangent).sum(axis=0) * ds
+        return f_pressure, f_viscous
+
     def vorticity_crop(self) -> np.ndarray:
         i, j = self._crop_i, self._crop_j
         nx, ny = self._crop_n

@@ -111,3 +111,27 @@ def test_spinning_cylinder_error_falls_under_refinement():
     fine, _ = spin_error(0.02)
     assert fine < 0.03
     assert coarse / fine > 1.6, (coarse, fine)
+
+
+def test_external_alpha_input_matches_the_same_table_motion():
+    rate = 0.5
+    table = SolverConfig(motion=MotionConfig(kind="table", table_t=(0.0, 10.0), table_alpha=(0.0, 10 * rate),
+                                             alpha_rate_bound=rate), **COARSE, dt=0.01)
+    external = SolverConfig(motion=MotionConfig(kind="external", alpha_rate_bound=rate), **COARSE, dt=0.01)
+    a, b = Solver(table), Solver(external)
+    for k in range(1, 4):  # three communication steps of 0.1
+        b.set_alpha_target(0.1 * k, rate * 0.1 * k)
+        a.advance(0.1 * k)
+        b.advance(0.1 * k)
+    assert np.allclose(a.omega, b.omega, rtol=0, atol=1e-9 * np.abs(a.omega).max())
+    assert np.allclose(a.coefficients(), b.coefficients(), rtol=1e-8)
+
+
+def test_external_input_out_of_range_is_refused():
+    from solver_fmu.errors import ConfigError
+
+    s = Solver(SolverConfig(motion=MotionConfig(kind="external", alpha_rate_bound=1.0), **COARSE))
+    with pytest.raises(ConfigError, match="alpha input rate"):
+        s.set_alpha_target(0.1, 0.5)  # 5 rad per unit time > bound 1
+    with pytest.raises(ConfigError, match="alpha input"):
+        s.set_alpha_target(0.1, float("nan"))

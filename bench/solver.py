@@ -1,0 +1,110 @@
+"""Solver benchmark: set-up time, wall time per step and per convective time, the share of time
+per stage, peak memory, and the full 6-unit paper case at Δx = 0.02 (ramp + gust) extrapolated
+from a measured window (``--full`` runs it whole). The baseline is one free-space Poisson solve
+on the same grid, timed in the same process: per-step cost is also given in Poisson solves, a
+ratio that survives a noisy, shared machine.
+
+    python -m bench.solver [--window 0.3] [--full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+from collections import defaultdict
+
+import numpy as np
+
+from solver_fmu.config import GustConfig, MotionConfig, SolverConfig
+from solver_fmu.run import steady_state
+from solver_fmu.solver import Solver
+from solver_fmu.stepper import System
+
+FIG4 = SolverConfig(motion=MotionConfig(K=0.125), gust=GustConfig(Dy=-1.92, sigma_x=0.15, sigma_y=0.15, y0=-0.12, t0=1.0))
+
+
+def _instrument(solver: Solver) -> dict:
+    spent: dict = defaultdict(float)
+
+    def timed(name, fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            out = fn(*a, **k)
+            spent[name] += time.perf_counter() - t0
+            return out
+        return wrapper
+
+    sys_ = solver._system
+    solver._system = System(timed("heat kernel", sys_.heat), timed("LGF Poisson (FFT)", sys_.streamfunction),
+                            timed("advection + gust (rhs)", sys_.rhs), timed("no-slip constraint (Schur/CG)", sys_.constrain),
+                            sys_.mask)
+    return spent
+
+
+def _poisson_baseline(solver: Solver, repeats: int = 20) -> float:
+    w = np.random.default_rng(0).standard_normal(solver.omega.shape)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        solver.poisson.solve(w)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:
+    t0 = time.perf_counter()
+    omega0, force0 = steady_state(cfg)
+    t1 = time.perf_counter()
+    solver = Solver(cfg, initial_vorticity=omega0)
+    solver.force_points = force0
+    t2 = time.perf_counter()
+    baseline = _poisson_baseline(solver)
+    solver.advance(t_start)  # march to the interesting part (gust, ramp) untimed
+    spent = _instrument(solver)
+    n0, w0 = solver.step_index, time.perf_counter()
+    solver.advance(t_start + window)
+    wall = time.perf_counter() - w0
+    steps = solver.step_index - n0
+    per_step = wall / max(steps, 1)
+    total_steps_6 = int(np.floor(6.0 / solver.dt + 1e-9))
+    return {
+        "dt": solver.dt,
+        "grid": [solver.grid.nx, solver.grid.ny],
+        "precursor_s_(cached_after_first_run)": t1 - t0,
+        "setup_s": t2 - t1,
+        "window": [t_start, t_start + window],
+        "steps_measured": steps,
+        "wall_per_step_ms": 1e3 * per_step,
+        "wall_per_convective_time_s": per_step / solver.dt,
+        "full_6_unit_case_s_extrapolated": per_step * total_steps_6 + (t2 - t1),
+        "steps_for_6_units": total_steps_6,
+        "baseline_poisson_solve_ms": 1e3 * baseline,
+        "step_in_poisson_solves": per_step / baseline,
+        "stage_share": {k: v / wall for k, v in sorted(spent.items(), key=lambda kv: -kv[1])},
+        "schur_reference_builds": solver.schur_builds,
+        "peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def run(window: float = 0.3, full: bool = False) -> dict:
+    out = {
+        "fixed_airfoil_no_gust": measure(SolverConfig(motion=MotionConfig(kind="fixed")), 0.0, window),
+        "fig4_ramp_plus_gust_dx0.02": measure(FIG4, 1.0, window),
+    }
+    if full:
+        from solver_fmu.run import simulate
+
+        t0 = time.perf_counter()
+        simulate(FIG4)
+        out["fig4_full_6_units_measured_s"] = time.perf_counter() - t0
+    return out
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--window", type=float, default=0.3)
+    parser.add_argument("--full", action="store_true")
+    a = parser.parse_args()
+    print(json.dumps(run(a.window, a.full), indent=2))

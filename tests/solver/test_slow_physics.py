@@ -1,0 +1,115 @@
+"""Slow verification tier (CI runs it through `make test-slow`).
+
+3. Circular cylinder at Re = 100 after shedding is established (Liu, Zheng & Sung 1998: St 0.164,
+   C_D 1.350, C_L ±0.339; accepted bands St 0.165 ± 0.004, C_D 1.34 ± 0.03, C_L 0.33 ± 0.02).
+5. Forces from the integrated surface pressure and wall shear agree with the forcing-based force
+   within 3 % (cylinder; pitching NACA 0012 with a gust).
+7. Paper §3.1.1 physics: the added-mass lift jump at ramp onset, the roughly linear lift rise during
+   the ramp, and the gust-only transient that returns to the undisturbed value.
+"""
+
+import numpy as np
+import pytest
+
+from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
+from solver_fmu.run import simulate
+from solver_fmu.solver import Solver
+
+pytestmark = pytest.mark.slow
+
+
+def shedding_statistics(t, cl, cd, t_from):
+    m = t >= t_from
+    t, cl, cd = t[m], cl[m], cd[m]
+    up = np.where((cl[:-1] < 0) & (cl[1:] >= 0))[0]
+    t_up = t[up] - cl[up] * (t[up + 1] - t[up]) / (cl[up + 1] - cl[up])
+    periods = np.diff(t_up)
+    return 1.0 / periods.mean(), 0.5 * (cl.max() - cl.min()), cd.mean()
+
+
+def cylinder_run(t_final=60.0, dx=0.02, x_max=6.0):
+    # offset by Δx/4 and kicked by a weak transverse gust in the near wake so shedding starts early
+    cfg = SolverConfig(
+        body=BodyConfig(kind="circle", size=1.0, center=(0.0, dx / 4)),
+        motion=MotionConfig(kind="fixed", pivot=(0.0, 0.0)),
+        domain=(-2.0, x_max, -2.0, 2.0), dx=dx, start="rest", t_final=t_final,
+        gust=GustConfig(Dx=0.0, Dy=0.5, sigma_x=0.2, sigma_y=0.2, x0=1.5, y0=0.0, t0=3.0),
+    )
+    s = Solver(cfg)
+    out = []
+    while s.t < t_final - 1e-9:
+        s.advance(s.t + 0.05)
+        out.append((s.t, *s.coefficients()))
+    return s, np.array(out).T
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    return cylinder_run()
+
+
+def test_cylinder_strouhal_drag_and_lift(cylinder):
+    _, (t, cl, cd) = cylinder
+    st, cl_amp, cd_mean = shedding_statistics(t, cl, cd, t_from=40.0)
+    print(f"cylinder Re=100: St = {st:.4f}, C_L amplitude = {cl_amp:.4f}, mean C_D = {cd_mean:.4f}")
+    assert st == pytest.approx(0.165, abs=0.004)
+    assert cd_mean == pytest.approx(1.34, abs=0.03)
+    assert cl_amp == pytest.approx(0.33, abs=0.02)
+
+
+def test_cylinder_surface_traction_matches_forcing(cylinder):
+    s, _ = cylinder
+    fp, fv = s.traction_force()
+    F = s.body_force()
+    err = np.linalg.norm(fp + fv - F) / np.linalg.norm(F)
+    print(f"cylinder: forcing C_D = {2 * F[0]:.4f}, traction C_D = {2 * (fp + fv)[0]:.4f}, rel. diff {err:.4f}")
+    assert err < 0.03
+
+
+def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
+    cfg = SolverConfig(motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.5),
+                       gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05),
+                       start="rest", domain=(-2.0, 3.5, -1.5, 1.5), crop=(-1.5, 3.3, -1.2, 1.2))
+    s = Solver(cfg)
+    errors = []
+    for t in (0.6, 0.9, 1.2):
+        s.advance(t)
+        fp, fv = s.traction_force()
+        F = s.body_force()
+        errors.append(np.linalg.norm(fp + fv - F) / np.linalg.norm(F))
+    print("NACA 0012 pitching + gust: traction vs forcing relative differences", np.round(errors, 4))
+    assert max(errors) < 0.03
+
+
+@pytest.fixture(scope="module")
+def ramp_only():
+    return simulate(SolverConfig(motion=MotionConfig(kind="ramp", K=0.125), store_every=1))
+
+
+def test_ramp_onset_added_mass_jump_and_linear_lift_rise(ramp_only):
+    r = ramp_only
+    acc = np.gradient(r.alpha_dot, r.t)
+    onset = (r.t > 0.8) & (r.t < 1.25)
+    # lift jumps while α̈ > 0 at the start of the ramp, faster than the quasi-steady 2π α slope
+    i0, i1 = np.searchsorted(r.t, [0.85, 1.1])
+    assert acc[onset].max() > 0
+    assert (r.cl[i1] - r.cl[i0]) > 2 * np.pi * (r.alpha[i1] - r.alpha[i0])
+    ramp = (r.t > 1.4) & (r.t < 2.8)
+    fit = np.polyfit(r.alpha[ramp], r.cl[ramp], 1)
+    resid = r.cl[ramp] - np.polyval(fit, r.alpha[ramp])
+    r2 = 1 - resid.var() / r.cl[ramp].var()
+    print(f"ramp: dC_L/dα = {fit[0]:.3f} per rad, R² = {r2:.4f}")
+    assert fit[0] > 0 and r2 > 0.95
+
+
+def test_gust_only_transient_returns_to_undisturbed_value():
+    base = SolverConfig(motion=MotionConfig(kind="fixed"))
+    gust = GustConfig(Dy=-1.92, sigma_x=0.15, sigma_y=0.15, y0=-0.12, t0=1.0)
+    r = simulate(base.replace(gust=gust, store_every=10))
+    undisturbed = simulate(base.replace(t_final=0.5))
+    cl0, cd0 = undisturbed.cl[-1], undisturbed.cd[-1]
+    peak = np.abs(r.cl - cl0).max()
+    print(f"gust only: peak |ΔC_L| = {peak:.3f}, final ΔC_L = {r.cl[-1] - cl0:.4f}, ΔC_D = {r.cd[-1] - cd0:.4f}")
+    assert peak > 1.0  # the encounter is strong
+    assert abs(r.cl[-1] - cl0) < 0.05 * peak
+    assert abs(r.cd[-1] - cd0) < 0.05

@@ -1,4 +1,4 @@
-"""End to end with the real flow solver: ``--preset small`` (≈ 35 s on 2 cores, so in the fast tier)."""
+"""End to end with the real flow solver: ``--preset small`` (≈ 35 s on 2 cores: fast tier)."""
 
 from __future__ import annotations
 

@@ -132,7 +132,7 @@ def format_info(summary: dict) -> str:
         f"dataset {s['name']!r} at {s['path']} (plan {s['plan_digest']}, seed {s['seed']})",
         f"  cases: {c['done']}/{c['planned']} done, {c['failed']} failed, {c['pending']} pending;"
         f" references: {s['references']['done']}/{s['references']['planned']} done",
-        f"  split: " + ", ".join(f"{k} {v}" for k, v in s["split"].items()),
+        "  split: " + ", ".join(f"{k} {v}" for k, v in s["split"].items()),
         f"  snapshots per case: {s['snapshots_per_case']}; grid: {s['grid']}",
         f"  size on disk: {s['bytes_on_disk'] / 1e6:.1f} MB"
         + (f" ({s['bytes_per_case'] / 1e6:.2f} MB per case)" if s["bytes_per_case"] else ""),

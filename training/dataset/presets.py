@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 from scipy.stats import qmc
@@ -38,7 +38,7 @@ from .errors import PresetError
 GUST_DX, GUST_X0, GUST_SIGMA_T = 2.0, -0.8, 0.1
 
 
-class Family(str, Enum):
+class Family(StrEnum):
     """Which flow family a preset samples."""
 
     PITCH_RAMP = "pitch-ramp"  # Eldredge ramp 0 → 30°, gust; the paper's main data set

@@ -133,7 +133,9 @@ def format_info(summary: dict) -> str:
         f"  cases: {c['done']}/{c['planned']} done, {c['failed']} failed, {c['pending']} pending;"
         f" references: {s['references']['done']}/{s['references']['planned']} done",
         "  split: " + ", ".join(f"{k} {v}" for k, v in s["split"].items()),
-        f"  snapshots per case: {s['snapshots_per_case']}; grid: {s['grid']}",
+        f"  snapshots per case: {s['snapshots_per_case']}; grid: {s['grid']}; stored window "
+        f"t ∈ [0, {s['time_window'][0] if s['time_window'] else '?'} … "
+        f"{s['time_window'][1] if s['time_window'] else '?'}]",
         f"  size on disk: {s['bytes_on_disk'] / 1e6:.1f} MB"
         + (f" ({s['bytes_per_case'] / 1e6:.2f} MB per case)" if s["bytes_per_case"] else ""),
         f"  solver versions: {s['solver_versions']}",

@@ -239,6 +239,9 @@ class GustDataset:
                         if e["status"] == "done" and e["role"] == Role.CASE})
         versions = sorted({e.get("solver_version") for e in self.jobs.values()
                            if e["status"] == "done"})
+        windows = [(e.get("n_snapshots") or 0) and (e["n_snapshots"] - 1) * e["dt_store"]
+                   for j, e in self.jobs.items()
+                   if e["status"] == "done" and e["role"] == Role.CASE and e.get("dt_store")]
         first = self.case(cases[0]) if cases else None
         return {
             "path": str(self.path),
@@ -253,6 +256,8 @@ class GustDataset:
                            "done": len(self.reference_ids)},
             "parameters": params,
             "snapshots_per_case": snaps,
+            "time_window": ([round(min(windows), 4), round(max(windows), 4)] if windows
+                            else None),  # t of the last stored snapshot, min and max over cases
             "grid": None if first is None else {"ny": first.sizes["y"], "nx": first.sizes["x"],
                                                 "sensors": first.sizes["sensor"]},
             "split": {k: len(v) for k, v in self.split.items()},

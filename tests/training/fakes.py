@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver_fmu.errors import BlowUpError
-from training.dataset.api import solver_time_step
+from training.dataset.api import solver_time_step, store_every_of
 
 
 @dataclass
@@ -39,8 +39,9 @@ NX, NY = 24, 12  # a tiny crop grid
 
 def fake_result(config, n_steps: int | None = None) -> FakeResult:
     dt_solver = solver_time_step(config)  # the real solver's rule, so t_final logic is tested
-    dt_store = dt_solver * config.store_every
-    k = int(np.floor(config.t_final / dt_solver + 1e-9)) // config.store_every + 1
+    every = store_every_of(config, dt_solver)
+    dt_store = dt_solver * every
+    k = int(np.floor(config.t_final / dt_solver + 1e-9)) // every + 1
     if config.max_snapshots is not None:
         k = min(k, config.max_snapshots)
     if n_steps is not None:

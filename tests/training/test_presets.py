@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from training.dataset.api import solver_time_step, store_every_of
+
 from solver_fmu.config import MotionKind
 from training.dataset import PRESETS, PresetError, build_plan, get_preset
 from training.dataset.plan import Role
@@ -38,7 +40,10 @@ def test_paper_preset_matches_mission_section_1():
     assert len(cases) == 100 and len(refs) == 101  # steady α = 0 + one ramp-only per case
     for j in cases:
         c = j.config
-        assert c.dx == 0.02 and c.store_every == 3 and c.max_snapshots == 250
+        assert c.dx == 0.02 and c.store_interval == 0.024 and c.max_snapshots == 250
+        # 250 snapshots at the paper's cadence span the paper's ≈ 6 convective times
+        dt = solver_time_step(c)
+        assert 249 * store_every_of(c, dt) * dt == pytest.approx(249 * 0.024, rel=0.05)
         assert c.start == "steady" and c.reynolds == 100
         assert c.t_final >= 6.0
         g, m = c.gust, c.motion
@@ -53,8 +58,6 @@ def test_paper_preset_matches_mission_section_1():
     ramp = plan.job("ramp_only_case_0007").config
     assert ramp.gust is None and ramp.motion == cases[7].config.motion
     assert ramp.t_final == cases[7].config.t_final  # one time grid for case and reference
-    from training.dataset.api import solver_time_step
-
     assert ramp.dt == solver_time_step(cases[7].config)
 
 
@@ -75,8 +78,10 @@ def test_fixed_alpha_preset_spans_ten_convective_times():
     assert case.motion.kind is MotionKind.FIXED
     assert case.motion.alpha0 == pytest.approx(math.radians(20))
     assert case.max_snapshots == 500
-    assert (case.max_snapshots - 1) * case.store_every * case.dt <= case.t_final
-    assert 500 * case.store_every * case.dt == pytest.approx(10.0)
+    dt = solver_time_step(case)
+    every = store_every_of(case, dt)
+    assert (case.max_snapshots - 1) * every * dt <= case.t_final
+    assert 500 * every * dt == pytest.approx(10.0, rel=0.05)
     assert "undisturbed_alpha20" in [j.job_id for j in plan.jobs]
     assert not any(j.job_id.startswith("ramp_only") for j in plan.jobs)
 

@@ -30,13 +30,20 @@ def solver_time_step(config: SolverConfig) -> float | None:
     return auto_time_step(config, r_body)
 
 
+def store_every_of(config: SolverConfig, dt: float) -> int:
+    """Solver steps between snapshots (``store_interval`` wins over ``store_every``)."""
+    if config.store_interval is not None:
+        return max(1, int(round(config.store_interval / dt)))
+    return config.store_every
+
+
 def stored_duration(config: SolverConfig, n_snapshots: int) -> float | None:
     """The run length that stores ``n_snapshots`` snapshots (the first at t = 0) with the
     solver's own time-step rule, or None when the solver does not expose it."""
     dt = solver_time_step(config)
     if dt is None:
         return None
-    steps = (n_snapshots - 1) * config.store_every
+    steps = (n_snapshots - 1) * store_every_of(config, dt)
     return (steps + 0.5) * dt  # the solver marches floor(t_final/Δt) steps
 
 

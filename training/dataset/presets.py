@@ -92,6 +92,7 @@ class Preset:
     n_snapshots: int | None
     ranges: tuple[ParameterRange, ...] = PAPER_RANGES
     store_every: int = 3
+    store_interval: float | None = None  # fixed snapshot cadence (overrides store_every)
     dt: float | None = None
     alpha_deg: float = 20.0  # fixed-alpha family only
     t_ramp: float = 1.0
@@ -161,6 +162,7 @@ class Preset:
             t_final=self.t_final,
             dt=self.dt,
             store_every=self.store_every,
+            store_interval=self.store_interval,
             max_snapshots=self.n_snapshots,
             motion=motion,
             gust=gust,
@@ -217,8 +219,12 @@ PRESETS: dict[str, Preset] = {
         dx=0.02,
         t_final=6.0,
         n_snapshots=250,
+        # The paper stores every 3rd step of Δt_s ≈ 0.008, i.e. every ≈ 0.024, and 250 snapshots
+        # span ≈ 6 convective times. The gust-aware stable Δt_s is up to 30× smaller, so the
+        # cadence, not the step count, is what is kept: every 0.024 (the stored window is 6).
+        store_interval=0.024,
         description="MISSION §1: 100 LHS cases of a pitch-up ramp (K) through a gust, Δx = 0.02, "
-                    "every 3rd step stored, first 250 snapshots",
+                    "stored every 0.024 (the paper's 3 Δt_s), first 250 snapshots",
     ),
     "fixed-alpha": Preset(
         name="fixed-alpha",
@@ -228,8 +234,9 @@ PRESETS: dict[str, Preset] = {
         dx=0.02,
         t_final=10.0,
         n_snapshots=500,
-        # Δt_s fixed so that 500 snapshots every 3 steps span exactly 10 convective times.
-        dt=10.0 / (500 * 3),
+        # 500 snapshots at a fixed cadence of 0.02 span 10 convective times (Δt_s from the
+        # solver's gust-aware CFL rule).
+        store_interval=0.02,
         alpha_deg=20.0,
         ramp_references=False,
         ranges=tuple(r for r in PAPER_RANGES if r.name != "K"),

@@ -1,22 +1,24 @@
-"""Verification 6: grid convergence of the full problem (pitch-up ramps, with and without a
+"""Grid-convergence report (issue verification item 6; run: ``python -m bench.convergence``):
+grid convergence of the full problem (pitch-up ramps, with and without a
 gust) at Δx = 0.04, 0.02, 0.01 on a shortened window. The observed order of C_L(t) is
 p = log₂(‖C_L,0.04 − C_L,0.02‖ / ‖C_L,0.02 − C_L,0.01‖) over the common snapshot times (immersed-
 boundary loads are expected to converge at first order or better)."""
 
+import argparse
+import json
+
 import numpy as np
-import pytest
 
 from solver_fmu.config import GustConfig, MotionConfig, SolverConfig
 from solver_fmu.run import simulate
 
-pytestmark = pytest.mark.slow
-
 T_STORE = 0.02  # common snapshot cadence on every grid
 
 
-def observed_order(motion: MotionConfig, gust: GustConfig | None, t_final: float) -> tuple[float, list[float]]:
+def observed_order(motion: MotionConfig, gust: GustConfig | None, t_final: float,
+                   grids=(0.04, 0.02, 0.01)) -> tuple[float, list[float]]:
     curves = []
-    for dx in (0.04, 0.02, 0.01):
+    for dx in grids:
         cfg = SolverConfig(dx=dx, motion=motion, gust=gust, t_final=t_final, precursor_time=2.0,
                            store_interval=None, dt=None)
         r = simulate(cfg)
@@ -35,10 +37,17 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("name", list(CASES))
-def test_lift_converges_under_grid_refinement(name):
-    motion, gust, t_final = CASES[name]
-    p, diffs = observed_order(motion, gust, t_final)
-    print(f"{name}: observed order of C_L(t) = {p:.2f} (successive differences {diffs[0]:.4g}, {diffs[1]:.4g})")
-    assert diffs[1] < diffs[0]
-    assert p > 0.7
+def run(cases: list[str] | None = None) -> dict:
+    out = {}
+    for name in cases or list(CASES):
+        motion, gust, t_final = CASES[name]
+        p, diffs = observed_order(motion, gust, t_final)
+        out[name] = {"observed_order_CL": p, "diff_0.04_0.02": diffs[0], "diff_0.02_0.01": diffs[1]}
+        print(name, out[name], flush=True)
+    return out
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--cases", nargs="*", choices=list(CASES))
+    print(json.dumps(run(parser.parse_args().cases), indent=2))

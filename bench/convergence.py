@@ -29,11 +29,12 @@ def observed_order(motion: MotionConfig, gust: GustConfig | None, t_final: float
     return float(np.log2(d1 / d2)), [d1, d2]
 
 
+GUST = GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, x0=-0.6, t0=0.15)
 CASES = {
     "K1.25_no_gust": (MotionConfig(K=1.25, t_ramp=0.2), None, 0.8),
     "K0.125_no_gust": (MotionConfig(K=0.125, t_ramp=0.2), None, 0.8),
-    "K1.25_gust": (MotionConfig(K=1.25, t_ramp=0.2), GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, x0=-0.6, t0=0.15), 0.6),
-    "K0.125_gust": (MotionConfig(K=0.125, t_ramp=0.2), GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, x0=-0.6, t0=0.15), 0.6),
+    "K1.25_gust": (MotionConfig(K=1.25, t_ramp=0.2), GUST, 0.6),
+    "K0.125_gust": (MotionConfig(K=0.125, t_ramp=0.2), GUST, 0.6),
 }
 
 

@@ -22,7 +22,8 @@ from solver_fmu.run import steady_state
 from solver_fmu.solver import Solver
 from solver_fmu.stepper import System
 
-FIG4 = SolverConfig(motion=MotionConfig(K=0.125), gust=GustConfig(Dy=-1.92, sigma_x=0.15, sigma_y=0.15, y0=-0.12, t0=1.0))
+FIG4 = SolverConfig(motion=MotionConfig(K=0.125),
+                    gust=GustConfig(Dy=-1.92, sigma_x=0.15, sigma_y=0.15, y0=-0.12, t0=1.0))
 
 
 def _instrument(solver: Solver) -> dict:
@@ -37,9 +38,9 @@ def _instrument(solver: Solver) -> dict:
         return wrapper
 
     sys_ = solver._system
-    solver._system = System(timed("heat kernel", sys_.heat), timed("LGF Poisson (FFT)", sys_.streamfunction),
-                            timed("advection + gust (rhs)", sys_.rhs), timed("no-slip constraint (Schur/CG)", sys_.constrain),
-                            sys_.mask)
+    solver._system = System(
+        timed("heat kernel", sys_.heat), timed("LGF Poisson (FFT)", sys_.streamfunction),
+        timed("advection + gust (rhs)", sys_.rhs), timed("no-slip constraint (Schur/CG)", sys_.constrain), sys_.mask)
     return spent
 
 

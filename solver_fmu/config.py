@@ -12,7 +12,7 @@ import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import Enum, StrEnum
 
 from .errors import ConfigError
 
@@ -31,7 +31,7 @@ def _finite(x: float) -> bool:
     return isinstance(x, int | float) and math.isfinite(x)
 
 
-class BodyKind(str, Enum):
+class BodyKind(StrEnum):
     NACA0012 = "naca0012"
     CIRCLE = "circle"
     ELLIPSE = "ellipse"
@@ -69,7 +69,7 @@ class BodyConfig:
         )
 
 
-class MotionKind(str, Enum):
+class MotionKind(StrEnum):
     FIXED = "fixed"  # α(t) = alpha0
     RAMP = "ramp"  # Eldredge smooth ramp (MISSION §1)
     TABLE = "table"  # α from a monotone-in-time table, cubic-spline interpolated

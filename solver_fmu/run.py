@@ -68,7 +68,8 @@ def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None =
                     raise RestartFileError(f"{path}: stored config does not match the requested precursor")
                 return data["omega"].copy(), data["force"].copy()
         except (OSError, KeyError, ValueError) as err:
-            raise RestartFileError(f"saved precursor state {path} is unreadable ({err}); delete it to recompute") from err
+            raise RestartFileError(
+                f"saved precursor state {path} is unreadable ({err}); delete it to recompute") from err
     solver = Solver(pre)
     _march(solver, pre.t_final, progress, "precursor (steady α₀)")
     folder.mkdir(parents=True, exist_ok=True)
@@ -108,7 +109,8 @@ def _march(solver: Solver, t_final: float, progress: bool, label: str, on_store:
             bar.close()
 
 
-def simulate(config: SolverConfig, progress: bool = False, alpha_fn: Callable[[float], float] | None = None) -> SimulationResult:
+def simulate(config: SolverConfig, progress: bool = False,
+             alpha_fn: Callable[[float], float] | None = None) -> SimulationResult:
     """Run one case and return its recorded snapshots (every ``store_every`` steps, the initial
     state included, at most ``max_snapshots``)."""
     t_start = time.perf_counter()
@@ -244,7 +246,8 @@ def load_result(path: str | Path) -> SimulationResult:
 
         with h5py.File(path, "r") as f:
             cfg = SolverConfig.from_dict(json.loads(f.attrs["config"]))
-            g = {k: f[k][()] for k in ("t", "alpha", "alpha_dot", "cl", "cd", "cp", "vorticity", "x", "y", "sensor_fraction")}
+            names = ("t", "alpha", "alpha_dot", "cl", "cd", "cp", "vorticity", "x", "y", "sensor_fraction")
+            g = {k: f[k][()] for k in names}
             return SimulationResult(cfg, g["t"], g["alpha"], g["alpha_dot"], g["cl"], g["cd"], g["cp"], g["vorticity"],
                                     g["x"], g["y"], g["sensor_fraction"], float(f.attrs["dt_solver"]),
                                     float(f.attrs["dt_store"]), str(f.attrs["solver_version"]))

@@ -281,7 +281,8 @@ class Solver:
         speed2 = float(self.U @ self.U) or 1.0
         return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2
 
-    def traction_force(self, n_points: int | None = None, distance: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def traction_force(self, n_points: int | None = None,
+                       distance: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(pressure force, viscous force) on the body, integrated from the surface pressure and
         the wall shear μ(ω_w − 2Ω)(ẑ × n) at ``n_points`` evenly spaced surface points; ω_w is
         extrapolated linearly from probes 2Δx and 3Δx outside the surface. An independent check
@@ -330,7 +331,8 @@ class Solver:
         return self.config.motion.kind is MotionKind.EXTERNAL
 
 
-def simulate(config: SolverConfig, progress: bool = False, alpha_fn: Callable[[float], float] | None = None) -> SimulationResult:
+def simulate(config: SolverConfig, progress: bool = False,
+             alpha_fn: Callable[[float], float] | None = None) -> SimulationResult:
     """Run one case (see :func:`solver_fmu.run.simulate`)."""
     from .run import simulate as _simulate
 

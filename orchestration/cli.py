@@ -21,7 +21,10 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("flow and grid")
     g.add_argument("--re", type=float, help="Reynolds number U∞c/ν (default 100)")
     g.add_argument("--dx", type=float, help="grid spacing Δx/c (default 0.02)")
-    g.add_argument("--domain", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"))
+    g.add_argument("--domain", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+                   help="vorticity domain (default -2 4 -2 2)")
+    g.add_argument("--crop", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+                   help="recorded vorticity window (default -1.5 3.3 -1.2 1.2); must lie inside the domain")
     g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")
     g.add_argument("--dt", type=float, help="solver time step (default: from the CFL bound)")
     g.add_argument("--cfl", type=float)
@@ -90,7 +93,8 @@ def build_config(args: argparse.Namespace):
     elif args.gust is False:
         gust = None
     return cfg.replace(body=body, motion=motion, gust=gust, **pick(
-        reynolds=args.re, dx=args.dx, domain=tuple(args.domain) if args.domain else None, t_final=args.t_final,
+        reynolds=args.re, dx=args.dx, domain=tuple(args.domain) if args.domain else None,
+        crop=tuple(args.crop) if args.crop else None, t_final=args.t_final,
         dt=args.dt, cfl=args.cfl, store_every=args.store_every, store_interval=args.store_interval,
         max_snapshots=args.max_snapshots, start=args.start, precursor_time=args.precursor_time))
 

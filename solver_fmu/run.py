@@ -48,6 +48,8 @@ def precursor_config(cfg: SolverConfig) -> SolverConfig:
         dt=None,
         max_snapshots=None,
         sensors=None,
+        store_every=1,  # recording options do not change the flow: one precursor serves all
+        store_interval=None,
     )
 
 

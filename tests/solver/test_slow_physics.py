@@ -108,8 +108,14 @@ def test_ramp_onset_added_mass_jump_and_linear_lift_rise(ramp_only):
     fit = np.polyfit(r.alpha[ramp], r.cl[ramp], 1)
     resid = r.cl[ramp] - np.polyval(fit, r.alpha[ramp])
     r2 = 1 - resid.var() / r.cl[ramp].var()
-    print(f"ramp: dC_L/dα = {fit[0]:.3f} per rad, R² = {r2:.4f}")
+    print(f"ramp: onset ΔC_L = {r.cl[i1] - r.cl[i0]:.3f} (quasi-steady 2πΔα = "
+          f"{2 * np.pi * (r.alpha[i1] - r.alpha[i0]):.3f}); dC_L/dα = {fit[0]:.3f} per rad, R² = {r2:.4f}")
     assert fit[0] > 0 and r2 > 0.95
+    # the deceleration at the end of the ramp (t ≈ 3) takes lift away (negative added mass), and
+    # sensor 5 (suction side near the LE) stays in suction throughout (paper §3.1.1)
+    i_top, i_end = np.searchsorted(r.t, [2.8, 3.1])
+    assert r.cl[i_end] < r.cl[i_top]
+    assert np.all(r.cp[:, 4] < 0)
 
 
 def test_gust_only_transient_returns_to_undisturbed_value():

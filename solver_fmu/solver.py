@@ -120,7 +120,6 @@ class Solver:
         self.sensor_fractions = np.asarray(fr if self.body is not None else (), float)
         if self.body is not None:
             self._sensor_pts0, self._sensor_nrm0 = self.body.at_arc(self.sensor_fractions)
-        self.probe_distance = 2.0 * g.h
         c0, c1, d0, d1 = cfg.crop
         self._crop_i = int(round((c0 - g.x0) / g.h))
         self._crop_j = int(round((d0 - g.y0) / g.h))
@@ -261,25 +260,33 @@ class Solver:
         return self._pressure_poisson.solve(-source)
 
     def surface_pressure(self, fractions: np.ndarray | None = None, distance: float | None = None) -> np.ndarray:
+        """Cp at arc-length fractions (default: the sensors), Cp = (2(P_B − P_B∞) + |U∞|² − |u|²)/|U∞|².
+
+        Probed along the outward normal: at ``distance`` if given, otherwise extrapolated linearly
+        to the wall from probes at 2Δx and 3Δx (outside the delta function's smearing; the linear
+        term carries the ∂p/∂n = u_t²/R curvature gradient, large at the leading edge)."""
         if self.body is None:
             return np.zeros(0)
-        """Cp at arc-length fractions, probed ``distance`` outside the surface along its normal:
-        Cp = 2(P_B − P_B∞) + |U∞|² − |u|² (over |U∞|²)."""
         g = self.grid
         fr = self.sensor_fractions if fractions is None else np.asarray(fractions, float)
         p0, n0 = (self._sensor_pts0, self._sensor_nrm0) if fractions is None else self.body.at_arc(fr)
-        alpha = self.motion.kinematics(self.t)[0]
-        R = rotation(-alpha)
-        d = self.probe_distance if distance is None else distance
-        probes = (p0 - self.pivot) @ R.T + self.pivot + d * (n0 @ R.T)
+        R = rotation(-self.motion.kinematics(self.t)[0])
+        base, normals = (p0 - self.pivot) @ R.T + self.pivot, n0 @ R.T
         P = self.pressure_field()
-        cc = ((probes[:, 0] - g.x0) / g.h - 0.5, (probes[:, 1] - g.y0) / g.h - 0.5)
-        pb = map_coordinates(P, cc, order=1)
         u, v = self.velocity(self.psi)
-        uu = map_coordinates(u, ((probes[:, 0] - g.x0) / g.h, (probes[:, 1] - g.y0) / g.h - 0.5), order=1)
-        vv = map_coordinates(v, ((probes[:, 0] - g.x0) / g.h - 0.5, (probes[:, 1] - g.y0) / g.h), order=1)
         speed2 = float(self.U @ self.U) or 1.0
-        return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2
+
+        def probe(d: float) -> np.ndarray:
+            q = base + d * normals
+            ix, iy = (q[:, 0] - g.x0) / g.h, (q[:, 1] - g.y0) / g.h
+            pb = map_coordinates(P, (ix - 0.5, iy - 0.5), order=1)
+            uu = map_coordinates(u, (ix, iy - 0.5), order=1)
+            vv = map_coordinates(v, (ix - 0.5, iy), order=1)
+            return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2
+
+        if distance is not None:
+            return probe(distance)
+        return 3.0 * probe(2.0 * g.h) - 2.0 * probe(3.0 * g.h)
 
     def traction_force(self, n_points: int | None = None,
                        distance: float | None = None) -> tuple[np.ndarray, np.ndarray]:

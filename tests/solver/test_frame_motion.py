@@ -4,7 +4,6 @@ The body moves through a fixed inertial grid (README, "Formulation"). Checked he
 the fixed body exactly; a nose-up pitch and its mirror nose-down pitch give mirrored loads; a
 cylinder spun about its centre in fluid at rest drives the potential vortex u_θ = ΩR²/r."""
 
-import math
 
 import numpy as np
 import pytest

@@ -70,9 +70,9 @@ def test_cylinder_surface_traction_matches_forcing(cylinder):
 
 
 @pytest.mark.xfail(reason="goal missed: for the thin NACA 0012 the integrated pressure + shear differs "
-                          "from the forcing-based force by 8–11 % at Δx = 0.02 (mostly lift: the pressure "
-                          "integral is ~10 % low where upper and lower forcing overlap near the TE); the "
-                          "cylinder agrees within 0.7 %", strict=False)
+                          "from the forcing-based force by 3–5 % while lift dominates (t = 0.9, 1.5) and by "
+                          "14 % when friction dominates (t = 0.3: the wall shear is ~25 % below what the "
+                          "forcing implies) at Δx = 0.02; the cylinder agrees within 0.7 %", strict=False)
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
     from solver_fmu.run import steady_state
 

@@ -7,10 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from training.dataset.api import solver_time_step, store_every_of
-
 from solver_fmu.config import MotionKind
 from training.dataset import PRESETS, PresetError, build_plan, get_preset
+from training.dataset.api import solver_time_step, store_every_of
 from training.dataset.plan import Role
 
 

@@ -100,6 +100,14 @@ def padded_shape(nx: int, ny: int) -> tuple[int, int]:
     return (sfft.next_fast_len(2 * nx - 1, real=True), sfft.next_fast_len(2 * ny - 1, real=True))
 
 
+def fft_workers() -> int:
+    """FFT threads (``$LATENTGUST_FFT_WORKERS``, default 1: dataset workers run one case per core)."""
+    try:
+        return max(1, int(os.environ.get("LATENTGUST_FFT_WORKERS", "1")))
+    except ValueError:
+        return 1
+
+
 class FreeSpacePoisson:
     """ψ = −L_h⁻¹ ω in an unbounded domain, for node fields of shape (nx, ny) and spacing h.
 
@@ -110,6 +118,7 @@ class FreeSpacePoisson:
     def __init__(self, nx: int, ny: int, h: float) -> None:
         self.shape = (nx, ny)
         self.h = h
+        self.workers = fft_workers()
         self.pshape = padded_shape(nx, ny)
         kernel = circulant_embedding(lgf_table(nx, ny), self.pshape)
         self.symbol = sfft.rfft2(kernel) * h * h  # ψ̂ = symbol · ω̂
@@ -120,11 +129,11 @@ class FreeSpacePoisson:
         self.minus_laplacian_symbol = (2 - 2 * np.cos(kx)) + (2 - 2 * np.cos(ky))
 
     def forward(self, field: np.ndarray) -> np.ndarray:
-        return sfft.rfft2(field, s=self.pshape)
+        return sfft.rfft2(field, s=self.pshape, workers=self.workers)
 
     def inverse(self, spectrum: np.ndarray) -> np.ndarray:
         nx, ny = self.shape
-        return sfft.irfft2(spectrum, s=self.pshape)[:nx, :ny]
+        return sfft.irfft2(spectrum, s=self.pshape, workers=self.workers)[:nx, :ny]
 
     def solve(self, omega: np.ndarray) -> np.ndarray:
         """Streamfunction of vorticity ``omega`` (free-space, ψ(0,0)-normalised LGF)."""

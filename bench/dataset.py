@@ -45,7 +45,9 @@ def _truncated(plan, n_snap: int, ids: list[str], t_ramp: float | None = None):
 
 def _steps(cfg, dt: float) -> tuple[float, float]:
     """(fixed-body steps, moving-body steps) of one full job."""
-    n = (cfg.max_snapshots - 1) * cfg.store_every
+    from training.dataset.api import store_every_of
+
+    n = (cfg.max_snapshots - 1) * store_every_of(cfg, dt)
     t_end = n * dt
     m = cfg.motion
     if m.kind.value != "ramp":
@@ -64,8 +66,12 @@ def run() -> dict:
     workers = default_workers()
     plan = build_plan("paper")
     n_full = plan.jobs[0].config.max_snapshots
-    store_every = plan.jobs[0].config.store_every
     ids = plan.case_ids[:workers]
+    from training.dataset.api import store_every_of
+
+    # steps per stored snapshot differ per case (fixed cadence, per-case Δt): the rounds run the
+    # measured cases side by side, so their mean stands for a round's step count
+    store_every = sum(store_every_of(plan.job(i).config, solver_time_step(plan.job(i).config)) for i in ids) / len(ids)
     t0 = time.perf_counter()
     precompute_steady_states([plan.jobs[0]])
     precursor_s = time.perf_counter() - t0

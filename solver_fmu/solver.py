@@ -45,6 +45,19 @@ def auto_time_step(cfg: SolverConfig, r_body: float) -> float:
     return min(cfg.fourier * cfg.reynolds * cfg.dx**2, cfg.cfl * cfg.dx / u_ref)
 
 
+def body_radius(cfg: SolverConfig) -> float:
+    """Largest distance of a surface point from the pivot (0 without a body)."""
+    if cfg.body is None:
+        return 0.0
+    body = make_body(cfg.body, cfg.dx)
+    return float(np.max(np.hypot(*(body.points - np.asarray(cfg.motion.pivot)).T)))
+
+
+def time_step(cfg: SolverConfig) -> float:
+    """The solver step a case will use: ``cfg.dt`` or the CFL/Fourier rule."""
+    return cfg.dt if cfg.dt is not None else auto_time_step(cfg, body_radius(cfg))
+
+
 def _heat_kernel_1d(a: float, tol: float = 1e-15) -> np.ndarray:
     """e^{−2a} I_m(2a): the exact 1D lattice heat kernel, truncated below ``tol``."""
     m = 1

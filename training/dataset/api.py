@@ -14,20 +14,11 @@ from .reader import GustDataset, load_dataset
 from .runner import GenerationReport, Runner, run_plan
 
 
-def solver_time_step(config: SolverConfig) -> float | None:
-    """Δt_s the solver will use for ``config`` (its own rule), or None if it does not say."""
-    if config.dt is not None:
-        return config.dt
-    try:
-        import numpy as np
+def solver_time_step(config: SolverConfig) -> float:
+    """Δt_s the solver will use for ``config`` (its own rule)."""
+    from solver_fmu.solver import time_step
 
-        from solver_fmu.bodies import make_body
-        from solver_fmu.solver import auto_time_step
-    except ImportError:
-        return None
-    body = make_body(config.body, config.dx)
-    r_body = float(np.max(np.hypot(*(body.points - np.asarray(config.motion.pivot)).T)))
-    return auto_time_step(config, r_body)
+    return time_step(config)
 
 
 def store_every_of(config: SolverConfig, dt: float) -> int:

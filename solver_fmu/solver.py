@@ -253,12 +253,13 @@ class Solver:
         q = 0.5 * speed**2 * self.config.body.size
         return float(F @ e_l / q), float(F @ e_d / q)
 
-    def pressure_field(self) -> np.ndarray:
-        """P_B − P_B∞ at cell centres (P_B = p + |u|²/2): ∇²P_B = ∇·(−ω×u + f_IB + F_gust)."""
+    def pressure_field(self, velocity: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """P_B − P_B∞ at cell centres (P_B = p + |u|²/2): ∇²P_B = ∇·(−ω×u + f_IB + F_gust).
+        ``velocity``: the current face velocity, if the caller already has it."""
         g = self.grid
         if self._pressure_poisson is None:
             self._pressure_poisson = FreeSpacePoisson(g.nx - 1, g.ny - 1, g.h)
-        u, v = self.velocity(self.psi)
+        u, v = velocity if velocity is not None else self.velocity(self.psi)
         qx, qy = g.lamb(self.omega, u, v)
         sx, sy = -qx, -qy
         if self.body is not None:
@@ -285,8 +286,8 @@ class Solver:
         p0, n0 = (self._sensor_pts0, self._sensor_nrm0) if fractions is None else self.body.at_arc(fr)
         R = rotation(-self.motion.kinematics(self.t)[0])
         base, normals = (p0 - self.pivot) @ R.T + self.pivot, n0 @ R.T
-        P = self.pressure_field()
         u, v = self.velocity(self.psi)
+        P = self.pressure_field((u, v))
         speed2 = float(self.U @ self.U) or 1.0
 
         def probe(d: float) -> np.ndarray:

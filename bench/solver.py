@@ -1,8 +1,9 @@
 """Solver benchmark: set-up time, wall time per step and per convective time, the share of time
 per stage, peak memory, and the full 6-unit paper case at Δx = 0.02 (ramp + gust) extrapolated
-from a measured window (``--full`` runs it whole). The baseline is one free-space Poisson solve
-on the same grid, timed in the same process: per-step cost is also given in Poisson solves, a
-ratio that survives a noisy, shared machine.
+from a measured window (``--full`` runs it whole). The baseline is one plain scipy.fft zero-padded
+convolution of the same grid (the solver's Poisson solve before it moved to planned FFTW
+transforms), timed in the same process: per-step cost is also given in baseline convolutions, a
+ratio that survives a noisy, shared machine and compares across versions.
 
     python -m bench.solver [--window 0.3] [--full]
 """
@@ -44,14 +45,29 @@ def _instrument(solver: Solver) -> dict:
     return spent
 
 
-def _poisson_baseline(solver: Solver, repeats: int = 20) -> float:
-    w = np.random.default_rng(0).standard_normal(solver.omega.shape)
+def _median_time(fn, repeats: int = 20) -> float:
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        solver.poisson.solve(w)
+        fn()
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
+
+
+def _poisson_baseline(solver: Solver) -> tuple[float, float]:
+    """(the solver's Poisson solve, a plain scipy.fft zero-padded convolution of the same grid):
+    the second is the fixed yardstick that per-step costs are expressed in."""
+    import scipy.fft as sfft
+
+    w = np.random.default_rng(0).standard_normal(solver.omega.shape)
+    nx, ny = w.shape
+    shape = (sfft.next_fast_len(2 * nx - 1, real=True), sfft.next_fast_len(2 * ny - 1, real=True))
+    sym = np.random.default_rng(1).standard_normal((shape[0], shape[1] // 2 + 1))
+
+    def plain() -> np.ndarray:
+        return sfft.irfft2(sym * sfft.rfft2(w, s=shape), s=shape)[:nx, :ny]
+
+    return _median_time(lambda: solver.poisson.solve(w)), _median_time(plain)
 
 
 def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:
@@ -61,7 +77,7 @@ def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:
     solver = Solver(cfg, initial_vorticity=omega0)
     solver.force_points = force0
     t2 = time.perf_counter()
-    baseline = _poisson_baseline(solver)
+    poisson, baseline = _poisson_baseline(solver)
     solver.advance(t_start)  # march to the interesting part (gust, ramp) untimed
     spent = _instrument(solver)
     n0, w0 = solver.step_index, time.perf_counter()
@@ -81,8 +97,9 @@ def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:
         "wall_per_convective_time_s": per_step / solver.dt,
         "full_6_unit_case_s_extrapolated": per_step * total_steps_6 + (t2 - t1),
         "steps_for_6_units": total_steps_6,
-        "baseline_poisson_solve_ms": 1e3 * baseline,
-        "step_in_poisson_solves": per_step / baseline,
+        "poisson_solve_ms": 1e3 * poisson,
+        "baseline_scipy_fft_convolution_ms": 1e3 * baseline,
+        "step_in_baseline_convolutions": per_step / baseline,
         "stage_share": {k: v / wall for k, v in sorted(spent.items(), key=lambda kv: -kv[1])},
         "schur_reference_builds": solver.schur_builds,
         "peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

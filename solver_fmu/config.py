@@ -177,7 +177,8 @@ class SolverConfig:
     ``domain`` is the vorticity-carrying region (x_min, x_max, y_min, y_max) of the inertial
     grid; the velocity is that of an unbounded fluid (lattice Green's function), so nothing
     confines the flow at its edge: vorticity that leaves it is dropped.
-    ``dt`` None picks Δt = min(fourier·Re·Δx², cfl·Δx/U_ref) with U_ref = U∞ + max|α̇|·r_body.
+    ``dt`` None picks Δt = min(fourier·Re·Δx², cfl·Δx/U_ref) with U_ref = U∞ + max|α̇|·r_body +
+    the peak gust-induced speed (:func:`solver_fmu.solver.auto_time_step`).
     """
 
     reynolds: float = 100.0
@@ -189,7 +190,7 @@ class SolverConfig:
     gust: GustConfig | None = None
     t_final: float = 6.0
     dt: float | None = None
-    cfl: float = 0.5
+    cfl: float = 1.0
     fourier: float = 0.5
     store_every: int = 3
     store_interval: float | None = None  # if set, store every round(store_interval/Δt) steps
@@ -219,7 +220,7 @@ class SolverConfig:
         _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")
         if self.dt is not None:
             _require(_finite(self.dt) and 0 < self.dt <= 0.1, "dt", self.dt, "0 < Δt ≤ 0.1")
-        _require(0 < self.cfl <= 1.0, "cfl", self.cfl, "a CFL number in (0, 1]")
+        _require(0 < self.cfl <= 1.2, "cfl", self.cfl, "a CFL number in (0, 1.2] (√3/√2 ≈ 1.22: stability)")
         _require(0 < self.fourier <= 2.0, "fourier", self.fourier, "a Fourier number in (0, 2]")
         _require(isinstance(self.store_every, int) and self.store_every >= 1,
                  "store_every", self.store_every, "an integer ≥ 1")

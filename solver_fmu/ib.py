@@ -61,13 +61,15 @@ class Coupling:
     grid: Grid
     Eu: sp.csr_matrix
     Ev: sp.csr_matrix
+    EuT: sp.csr_matrix  # the transposes, formed once: spreading is applied every CG iteration
+    EvT: sp.csr_matrix
 
     @classmethod
     def at(cls, grid: Grid, points: np.ndarray) -> Coupling:
         h = grid.h
         Eu = interpolation_matrix(points, grid.x0, grid.y0 + 0.5 * h, h, (grid.nx, grid.ny - 1))
         Ev = interpolation_matrix(points, grid.x0 + 0.5 * h, grid.y0, h, (grid.nx - 1, grid.ny))
-        return cls(grid, Eu, Ev)
+        return cls(grid, Eu, Ev, Eu.T.tocsr(), Ev.T.tocsr())
 
     def interpolate(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Velocity (N, 2) at the points."""
@@ -77,8 +79,8 @@ class Coupling:
         """Force density on faces from point forces F (N, 2) (force on the fluid)."""
         g = self.grid
         inv_h2 = 1.0 / g.h**2
-        fu = (self.Eu.T @ F[:, 0]).reshape(g.nx, g.ny - 1) * inv_h2
-        fv = (self.Ev.T @ F[:, 1]).reshape(g.nx - 1, g.ny) * inv_h2
+        fu = (self.EuT @ F[:, 0]).reshape(g.nx, g.ny - 1) * inv_h2
+        fv = (self.EvT @ F[:, 1]).reshape(g.nx - 1, g.ny) * inv_h2
         return fu, fv
 
     def vorticity_source(self, F: np.ndarray) -> np.ndarray:
@@ -167,8 +169,8 @@ class MovingSchurSolver:
     pose, used as the preconditioner of conjugate gradients on the current pose's S_τ (SPD).
     The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations."""
 
-    def __init__(self, grid: Grid, kernels: list[np.ndarray], rtol: float = 1e-9,
-                 max_iter_before_rebuild: int = 10) -> None:
+    def __init__(self, grid: Grid, kernels: list[np.ndarray], rtol: float = 1e-7,
+                 max_iter_before_rebuild: int = 6) -> None:
         self.grid, self.kernels, self.rtol = grid, kernels, rtol
         self.max_iter = max_iter_before_rebuild
         self.reference: SchurSolver | None = None

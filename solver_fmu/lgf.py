@@ -96,8 +96,22 @@ def circulant_embedding(table: np.ndarray, shape: tuple[int, int]) -> np.ndarray
     return out
 
 
+def _fast_even(n: int) -> int:
+    """Smallest even 2·3·5·7-smooth length ≥ n (FFTW's fast sizes; an odd last axis is slow for
+    real transforms, measured 7.8 vs 4.1 ms for 625 × 405 vs 640 × 420)."""
+    m = max(2, n + (n % 2))
+    while True:
+        k = m
+        for p in (2, 3, 5, 7):
+            while k % p == 0:
+                k //= p
+        if k == 1:
+            return m
+        m += 2
+
+
 def padded_shape(nx: int, ny: int) -> tuple[int, int]:
-    return (sfft.next_fast_len(2 * nx - 1, real=True), sfft.next_fast_len(2 * ny - 1, real=True))
+    return (_fast_even(2 * nx - 1), _fast_even(2 * ny - 1))
 
 
 def fft_workers() -> int:
@@ -106,6 +120,39 @@ def fft_workers() -> int:
         return max(1, int(os.environ.get("LATENTGUST_FFT_WORKERS", "1")))
     except ValueError:
         return 1
+
+
+class RealConvolution:
+    """Zero-padded real 2D transforms of one padded shape, planned once by FFTW (pyFFTW) on
+    aligned work arrays: ``forward`` embeds a field in the padding, ``apply`` returns the
+    (cropped) inverse transform of ``spectrum × symbol``. Plans are measured once per shape and
+    process (FFTW keeps the wisdom); each instance owns its buffers."""
+
+    def __init__(self, shape: tuple[int, int], pshape: tuple[int, int], workers: int = 1) -> None:
+        import pyfftw
+
+        self.shape = shape
+        self.pshape = pshape
+        self._in = pyfftw.empty_aligned(pshape, dtype=np.float64)
+        self._fwd = pyfftw.builders.rfft2(self._in, threads=workers, planner_effort="FFTW_MEASURE",
+                                          avoid_copy=True)
+        spec = self._fwd.output_array
+        self._spec_in = pyfftw.empty_aligned(spec.shape, dtype=np.complex128)
+        self._inv = pyfftw.builders.irfft2(self._spec_in, s=pshape, threads=workers, planner_effort="FFTW_MEASURE",
+                                           avoid_copy=True)
+        self._in[:] = 0.0  # planning may scribble on the buffers; the padding stays zero from here on
+
+    def forward(self, field: np.ndarray) -> np.ndarray:
+        """Spectrum of ``field`` zero-padded (a view of an internal buffer: use before the next call)."""
+        nx, ny = self.shape
+        self._in[:nx, :ny] = field
+        return self._fwd()
+
+    def apply(self, symbol: np.ndarray, spectrum: np.ndarray | None = None) -> np.ndarray:
+        """Cropped inverse transform of ``symbol × spectrum`` (default: the last forward)."""
+        nx, ny = self.shape
+        np.multiply(self._fwd.output_array if spectrum is None else spectrum, symbol, out=self._spec_in)
+        return self._inv()[:nx, :ny].copy()
 
 
 class FreeSpacePoisson:
@@ -122,22 +169,17 @@ class FreeSpacePoisson:
         self.pshape = padded_shape(nx, ny)
         kernel = circulant_embedding(lgf_table(nx, ny), self.pshape)
         self.symbol = sfft.rfft2(kernel) * h * h  # ψ̂ = symbol · ω̂
+        self._fft = RealConvolution(self.shape, self.pshape, self.workers)
         px, py = self.pshape
         kx = 2 * np.pi * np.fft.fftfreq(px)[:, None]
         ky = 2 * np.pi * np.fft.rfftfreq(py)[None, :]
         #: Fourier symbol of −L on the unit lattice (for heat kernels e^{aL})
         self.minus_laplacian_symbol = (2 - 2 * np.cos(kx)) + (2 - 2 * np.cos(ky))
 
-    def forward(self, field: np.ndarray) -> np.ndarray:
-        return sfft.rfft2(field, s=self.pshape, workers=self.workers)
-
-    def inverse(self, spectrum: np.ndarray) -> np.ndarray:
-        nx, ny = self.shape
-        return sfft.irfft2(spectrum, s=self.pshape, workers=self.workers)[:nx, :ny]
-
     def solve(self, omega: np.ndarray) -> np.ndarray:
         """Streamfunction of vorticity ``omega`` (free-space, ψ(0,0)-normalised LGF)."""
-        return self.inverse(self.symbol * self.forward(omega))
+        self._fft.forward(omega)
+        return self._fft.apply(self.symbol)
 
     def heat_symbol(self, a: float) -> np.ndarray:
         """Symbol of the exact discrete heat kernel e^{a L} (a = ν τ / h²)."""

@@ -156,7 +156,8 @@ def simulate(config: SolverConfig, progress: bool = False,
         dt_solver=solver.dt,
         dt_store=solver.dt * every,
         timings={"precursor_s": t_pre - t_start, "setup_s": t_setup - t_pre, "march_s": t_end - t_setup,
-                 "steps": solver.step_index, "schur_builds": solver.schur_builds},
+                 "steps": solver.step_index, "schur_builds": solver.schur_builds,
+                 "max_cfl": solver.max_cfl},
     )
 
 

@@ -26,21 +26,51 @@ from .lgf import FreeSpacePoisson
 from .motion import Motion, pose, rotation
 from .stepper import System, if_herk_step
 
-#: Peak gust-induced speed per unit peak impulse density |D|/(π σ_x σ_y); measured 0.12 for
-#: σ = 0.1, D = (2, 2) at Re = 100 (peak |u| ≈ 11.6 U∞), rounded up.
-GUST_SPEED_FACTOR = 0.15
+#: The explicit part of IF-HERK has the stability polynomial R(z) = 1 + z + z²/2 + z³/6 (that of
+#: classical RK3: the tableau is third order), stable on the imaginary axis for |z| ≤ √3; the
+#: eigenvalues of the discrete advection are bounded by (|u| + |v|)/Δx.
+ADVECTIVE_LIMIT = math.sqrt(3.0)
+
+
+def amplification(u: float, v: float, a: float, cfl_x: float | None = None, n: int = 64) -> float:
+    """Largest von Neumann amplification factor of one IF-HERK step for advection–diffusion with
+    frozen velocity (u, v)·Δt/Δx and a = νΔt/Δx²: max over lattice wavenumbers of
+    e^{−a·4(sin²(θ_x/2) + sin²(θ_y/2))}·|R(i(u sin θ_x + v sin θ_y))| (the integrating factor
+    applies the exact heat kernel over the whole step)."""
+    th = np.linspace(0.0, np.pi, n)
+    tx, ty = np.meshgrid(th, np.concatenate([-th[:0:-1], th]), indexing="ij")
+    y = u * np.sin(tx) + v * np.sin(ty)
+    z = 1j * y
+    r = np.abs(1 + z + z * z / 2 + z**3 / 6)
+    damp = np.exp(-4 * a * (np.sin(tx / 2) ** 2 + np.sin(ty / 2) ** 2))
+    return float((r * damp).max())
+
+
+#: Upper envelope factor of the measured peak gust-induced speed over the jet estimate below
+#: (fixed NACA 0012, Re = 100, Δx = 0.02, σ ∈ [0.05, 0.2], |D| ∈ [2, 2.83]: measured/estimate
+#: 1.05–1.23; README "Time step").
+GUST_JET_FACTOR = 1.25
 
 
 def gust_speed(cfg: SolverConfig) -> float:
+    """Bound on the peak speed the gust induces. The linear (Stokes) response of a Gaussian
+    impulse peaks below half its impulse density |D|/(πσ_xσ_y); a strong gust is limited well
+    below that because the accelerated fluid leaves the forcing region during the pulse: the
+    momentum flux u²·2σ balances the impulse rate |D|/(√π σ_t), u ≈ (|D|/(2√π σ σ_t))^{1/2}."""
     g = cfg.gust
     if g is None:
         return 0.0
-    return GUST_SPEED_FACTOR * math.hypot(g.Dx, g.Dy) / (math.pi * g.sigma_x * g.sigma_y)
+    d = math.hypot(g.Dx, g.Dy)
+    sigma = math.sqrt(g.sigma_x * g.sigma_y)
+    linear = 0.5 * d / (math.pi * g.sigma_x * g.sigma_y)
+    jet = GUST_JET_FACTOR * math.sqrt(d / (2 * math.sqrt(math.pi) * sigma * g.sigma_t))
+    return min(linear, jet)
 
 
 def auto_time_step(cfg: SolverConfig, r_body: float) -> float:
     """Δt = min(Fo·Re·Δx², cfl·Δx/U_ref) (MISSION §7) with U_ref = |U∞| + max|α̇|·r_body + the
-    estimated peak gust-induced speed: the paper's gusts drive velocities of ~10 U∞."""
+    bound on the gust-induced speed: the paper's gusts drive velocities of up to ~15 U∞. With
+    U_ref ≥ |u|, cfl ≤ 1 keeps (|u| + |v|)Δt/Δx ≤ √2 below the limit √3."""
     u_ref = max(math.hypot(*cfg.freestream) + cfg.motion.max_rate() * r_body + gust_speed(cfg), 1e-12)
     return min(cfg.fourier * cfg.reynolds * cfg.dx**2, cfg.cfl * cfg.dx / u_ref)
 
@@ -141,6 +171,7 @@ class Solver:
         self.crop_y = d0 + g.h * np.arange(self._crop_n[1])
         self.t = 0.0
         self.step_index = 0
+        self.max_cfl = 0.0  # largest (|u| + |v|)Δt/Δx seen by check_health
         self._pose_alpha: float | None = None
         self._coupling: Coupling | None = None
         self._schur = MovingSchurSolver(g, self._schur_kernels)
@@ -216,13 +247,16 @@ class Solver:
             x, y = self.grid.xn[bad[0]], self.grid.yn[bad[1]]
             raise BlowUpError("non-finite vorticity", self.t, self.step_index, f"first at (x, y) = ({x:.3f}, {y:.3f})")
         u, v = self.velocity(self.psi)
-        iu = np.unravel_index(np.argmax(np.abs(u)), u.shape)
-        iv = np.unravel_index(np.argmax(np.abs(v)), v.shape)
-        cfl = max(abs(u[iu]), abs(v[iv])) * self.dt / self.grid.h
-        if cfl > 1.0:
-            where = iu if abs(u[iu]) >= abs(v[iv]) else iv
-            x, y = self.grid.xn[where[0]], self.grid.yn[where[1]]
-            raise BlowUpError(f"CFL number {cfl:.2f} > 1", self.t, self.step_index,
+        uc = 0.5 * (u[1:, :] + u[:-1, :])
+        vc = 0.5 * (v[:, 1:] + v[:, :-1])
+        i, j = np.unravel_index(int(np.argmax(np.abs(uc) + np.abs(vc))), uc.shape)
+        scale = self.dt / self.grid.h
+        cu, cv = float(uc[i, j]) * scale, float(vc[i, j]) * scale
+        self.max_cfl = max(self.max_cfl, abs(cu) + abs(cv))
+        if abs(cu) + abs(cv) > ADVECTIVE_LIMIT and amplification(cu, cv, self.nu * scale / self.grid.h) > 1.0 + 1e-9:
+            x, y = self.grid.x0 + (i + 0.5) * self.grid.h, self.grid.y0 + (j + 0.5) * self.grid.h
+            raise BlowUpError(f"advective CFL number (|u| + |v|)·Δt/Δx = {abs(cu) + abs(cv):.2f} is beyond the "
+                              "stability limit of the explicit stages at this viscosity", self.t, self.step_index,
                               f"at (x, y) ≈ ({x:.3f}, {y:.3f}); lower cfl or dt")
 
     def advance(self, t_next: float) -> None:

@@ -8,7 +8,7 @@ from solver_fmu.config import GustConfig, MotionConfig, SolverConfig
 from solver_fmu.errors import BlowUpError, RestartFileError
 from solver_fmu.run import load_result, save_result, simulate
 
-TINY = SolverConfig(dx=0.04, domain=(-1.0, 2.0, -0.8, 0.8), crop=(-0.6, 1.8, -0.6, 0.6), t_final=0.12,
+TINY = SolverConfig(dx=0.04, domain=(-1.0, 2.0, -0.8, 0.8), crop=(-0.6, 1.8, -0.6, 0.6), t_final=0.12, dt=0.01,
                     motion=MotionConfig(kind="ramp", K=1.0, t_ramp=0.05), start="steady", precursor_time=0.2,
                     max_snapshots=4)
 

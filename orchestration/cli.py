@@ -27,7 +27,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
                    help="recorded vorticity window (default -1.5 3.3 -1.2 1.2); must lie inside the domain")
     g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")
     g.add_argument("--dt", type=float, help="solver time step (default: from the CFL bound)")
-    g.add_argument("--cfl", type=float)
+    g.add_argument("--cfl", type=float, help="Δt = cfl·Δx/U_ref with U_ref bounding the peak speed, gust included "
+                                           "(default 1; at most 1.2, the stability limit √3/√2)")
     g.add_argument("--store-every", type=int, help="store every N solver steps (default 3)")
     g.add_argument("--store-interval", type=float, help="store every Δt_store (overrides --store-every)")
     g.add_argument("--max-snapshots", type=int)

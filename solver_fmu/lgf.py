@@ -97,12 +97,13 @@ def circulant_embedding(table: np.ndarray, shape: tuple[int, int]) -> np.ndarray
 
 
 def _fast_even(n: int) -> int:
-    """Smallest even 2·3·5·7-smooth length ≥ n (FFTW's fast sizes; an odd last axis is slow for
-    real transforms, measured 7.8 vs 4.1 ms for 625 × 405 vs 640 × 420)."""
+    """Smallest even 2·3·5-smooth length ≥ n. FFTW is fastest on such sizes, and an odd last axis
+    is slow for real transforms: one padded convolution of the 301 × 201 grid took 7.8 ms at
+    625 × 405, 4.8 ms at 630 × 420 and 4.2 ms at 640 × 432 (scipy.fft at 625 × 405: 9.1 ms)."""
     m = max(2, n + (n % 2))
     while True:
         k = m
-        for p in (2, 3, 5, 7):
+        for p in (2, 3, 5):
             while k % p == 0:
                 k //= p
         if k == 1:

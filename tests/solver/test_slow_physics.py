@@ -27,16 +27,17 @@ def shedding_statistics(t, cl, cd, t_from):
     return 1.0 / periods.mean(), 0.5 * (cl.max() - cl.min()), cd.mean()
 
 
-def cylinder_run(t_final=45.0, dx=0.02, x_max=12.0):
-    # The vorticity domain must hold ~11 diameters of wake: with x_max = 6 the shed vortices are
-    # dropped too early and the C_L amplitude decays (measured 0.32 → 0.22 over t = 20…60 at
-    # Δx = 0.02; with x_max = 12 at Δx = 0.04 it holds at ≈ 0.3).
-    # offset by Δx/4 and kicked by a weak transverse gust in the near wake so shedding starts early
+def cylinder_run(t_final=80.0, dx=0.02, x_max=12.0):
+    # Shedding saturates slowly: at Δx = 0.02 with the wake held to x = 12 the C_L amplitude falls
+    # from 0.44 (t = 10…20) to 0.39 (t = 40…50) and holds at 0.385 from t ≈ 60; the statistics use
+    # t ≥ 60. The domain's length matters (Δx = 0.04: 0.359 with x ≤ 12, 0.392 with x ≤ 24).
+    # Offset by Δx/4 and kicked by a weak, wide transverse impulse in the near wake so shedding
+    # starts early; wide so that its induced speed (≈ 0.5 U∞) leaves the time step near Δx/U∞.
     cfg = SolverConfig(
         body=BodyConfig(kind="circle", size=1.0, center=(0.0, dx / 4)),
         motion=MotionConfig(kind="fixed", pivot=(0.0, 0.0)),
         domain=(-2.0, x_max, -2.0, 2.0), dx=dx, start="rest", t_final=t_final,
-        gust=GustConfig(Dx=0.0, Dy=0.5, sigma_x=0.2, sigma_y=0.2, x0=1.5, y0=0.0, t0=3.0),
+        gust=GustConfig(Dx=0.0, Dy=0.5, sigma_x=0.4, sigma_y=0.4, x0=1.5, y0=0.0, t0=3.0),
     )
     s = Solver(cfg)
     out = []
@@ -54,7 +55,7 @@ def cylinder():
 @pytest.fixture(scope="module")
 def shedding(cylinder):
     _, (t, cl, cd) = cylinder
-    st, cl_amp, cd_mean = shedding_statistics(t, cl, cd, t_from=30.0)
+    st, cl_amp, cd_mean = shedding_statistics(t, cl, cd, t_from=60.0)
     print(f"cylinder Re=100: St = {st:.4f}, C_L amplitude = {cl_amp:.4f}, mean C_D = {cd_mean:.4f}")
     return st, cl_amp, cd_mean
 
@@ -65,9 +66,9 @@ def test_cylinder_strouhal_and_mean_drag(shedding):
     assert cd_mean == pytest.approx(1.34, abs=0.03)
 
 
-@pytest.mark.xfail(reason="goal missed: C_L amplitude 0.40 (t = 30…45, Δx = 0.02, vorticity domain to x = 12) "
-                          "against 0.33 ± 0.02; it depends on how much wake the domain holds (0.22 and decaying "
-                          "with x ≤ 6) and still drifts down slowly at t = 45", strict=False)
+@pytest.mark.xfail(reason="goal missed: saturated C_L amplitude 0.385 (t = 60…90, Δx = 0.02, vorticity domain to "
+                          "x = 12) against 0.33 ± 0.02; a longer wake raises it (Δx = 0.04: 0.359 to x = 12, "
+                          "0.392 to x = 24); the traction-based amplitude is ~10 % lower", strict=False)
 def test_cylinder_lift_amplitude(shedding):
     _, cl_amp, _ = shedding
     assert cl_amp == pytest.approx(0.33, abs=0.02)
@@ -90,7 +91,8 @@ def test_cylinder_surface_traction_drag_matches_forcing(cylinder):
 
 @pytest.mark.xfail(reason="goal missed: during shedding the traction-based C_L differs from the forcing-based one by "
                           "~0.014 (t = 12) to ~0.04 (t = 45), 3–10 % of the C_L amplitude (drag agrees within "
-                          "1.0–1.2 %)", strict=False)
+                          "1.0–1.2 %); at Δx = 0.04 the gap is 12 % of C_L, in phase with it, and not the "
+                          "internal fluid's momentum (its rate is < 0.001)", strict=False)
 def test_cylinder_surface_traction_lift_matches_forcing(cylinder, shedding):
     s, _ = cylinder
     diff, coeff = traction_mismatch(s)

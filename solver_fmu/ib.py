@@ -170,7 +170,7 @@ class MovingSchurSolver:
     The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations."""
 
     def __init__(self, grid: Grid, kernels: list[np.ndarray], rtol: float = 1e-7,
-                 max_iter_before_rebuild: int = 6) -> None:
+                 max_iter_before_rebuild: int = 10) -> None:
         self.grid, self.kernels, self.rtol = grid, kernels, rtol
         self.max_iter = max_iter_before_rebuild
         self.reference: SchurSolver | None = None

@@ -109,7 +109,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     tm = result.timings
     print(f"simulated {result.t[-1]:.3f} convective times in {tm['steps']} steps (Δt = {result.dt_solver:.5g}); "
           f"{len(result.t)} snapshots; precursor {tm['precursor_s']:.1f} s, set-up {tm['setup_s']:.1f} s, "
-          f"march {tm['march_s']:.1f} s")
+          f"march {tm['march_s']:.1f} s; peak (|u| + |v|)Δt/Δx = {tm['max_cfl']:.2f} (inviscid limit √3 ≈ 1.73)")
     print(f"C_L ∈ [{result.cl.min():.3f}, {result.cl.max():.3f}], C_D ∈ [{result.cd.min():.3f}, {result.cd.max():.3f}]")
     if args.out:
         print(f"data   → {save_result(result, args.out)}")

@@ -91,6 +91,10 @@ class Grid:
         qy[:, 1:-1] = w_v[:, 1:-1] * u_at_v
         return qx, qy
 
+    def cell_velocity(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Face velocities averaged to the cell centres, each of shape (nx−1, ny−1)."""
+        return 0.5 * (u[1:, :] + u[:-1, :]), 0.5 * (v[:, 1:] + v[:, :-1])
+
     def divergence(self, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
         """Cell-centre divergence of a face field, shape (nx−1, ny−1)."""
         return (qx[1:, :] - qx[:-1, :] + qy[:, 1:] - qy[:, :-1]) / self.h

@@ -247,8 +247,7 @@ class Solver:
             x, y = self.grid.xn[bad[0]], self.grid.yn[bad[1]]
             raise BlowUpError("non-finite vorticity", self.t, self.step_index, f"first at (x, y) = ({x:.3f}, {y:.3f})")
         u, v = self.velocity(self.psi)
-        uc = 0.5 * (u[1:, :] + u[:-1, :])
-        vc = 0.5 * (v[:, 1:] + v[:, :-1])
+        uc, vc = self.grid.cell_velocity(u, v)
         i, j = np.unravel_index(int(np.argmax(np.abs(uc) + np.abs(vc))), uc.shape)
         scale = self.dt / self.grid.h
         cu, cv = float(uc[i, j]) * scale, float(vc[i, j]) * scale

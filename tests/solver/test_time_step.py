@@ -49,7 +49,7 @@ def _peak_speeds(cfg: SolverConfig, t_end: float) -> tuple[float, float, Solver]
         s.step()
         u, v = s.velocity(s.psi)
         peak = max(peak, float(np.abs(u).max()), float(np.abs(v).max()))
-        uc, vc = 0.5 * (u[1:, :] + u[:-1, :]), 0.5 * (v[:, 1:] + v[:, :-1])
+        uc, vc = s.grid.cell_velocity(u, v)
         peak_sum = max(peak_sum, float((np.abs(uc) + np.abs(vc)).max()))
     return peak, peak_sum, s
 

@@ -126,7 +126,7 @@ def fft_workers() -> int:
 class RealConvolution:
     """Zero-padded real 2D transforms of one padded shape, planned once by FFTW (pyFFTW) on
     aligned work arrays: ``forward`` embeds a field in the padding, ``apply`` returns the
-    (cropped) inverse transform of ``spectrum × symbol``. Plans are measured once per shape and
+    (cropped) inverse transform of its spectrum times a symbol. Plans are measured once per shape and
     process (FFTW keeps the wisdom); each instance owns its buffers."""
 
     def __init__(self, shape: tuple[int, int], pshape: tuple[int, int], workers: int = 1) -> None:
@@ -149,10 +149,10 @@ class RealConvolution:
         self._in[:nx, :ny] = field
         return self._fwd()
 
-    def apply(self, symbol: np.ndarray, spectrum: np.ndarray | None = None) -> np.ndarray:
-        """Cropped inverse transform of ``symbol × spectrum`` (default: the last forward)."""
+    def apply(self, symbol: np.ndarray) -> np.ndarray:
+        """Cropped inverse transform of ``symbol ×`` the last forward spectrum."""
         nx, ny = self.shape
-        np.multiply(self._fwd.output_array if spectrum is None else spectrum, symbol, out=self._spec_in)
+        np.multiply(self._fwd.output_array, symbol, out=self._spec_in)
         return self._inv()[:nx, :ny].copy()
 
 

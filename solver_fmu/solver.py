@@ -32,7 +32,7 @@ from .stepper import System, if_herk_step
 ADVECTIVE_LIMIT = math.sqrt(3.0)
 
 
-def amplification(u: float, v: float, a: float, cfl_x: float | None = None, n: int = 64) -> float:
+def amplification(u: float, v: float, a: float, n: int = 64) -> float:
     """Largest von Neumann amplification factor of one IF-HERK step for advection–diffusion with
     frozen velocity (u, v)·Δt/Δx and a = νΔt/Δx²: max over lattice wavenumbers of
     e^{−a·4(sin²(θ_x/2) + sin²(θ_y/2))}·|R(i(u sin θ_x + v sin θ_y))| (the integrating factor
@@ -48,7 +48,7 @@ def amplification(u: float, v: float, a: float, cfl_x: float | None = None, n: i
 
 #: Upper envelope factor of the measured peak gust-induced speed over the jet estimate below
 #: (fixed NACA 0012, Re = 100, Δx = 0.02, σ ∈ [0.05, 0.2], |D| ∈ [2, 2.83]: measured/estimate
-#: 1.05–1.23; README "Time step").
+#: 0.88–1.23; README "Time step").
 GUST_JET_FACTOR = 1.25
 
 

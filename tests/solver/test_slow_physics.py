@@ -29,8 +29,9 @@ def shedding_statistics(t, cl, cd, t_from):
 
 def cylinder_run(t_final=80.0, dx=0.02, x_max=12.0):
     # Shedding saturates slowly: at Δx = 0.02 with the wake held to x = 12 the C_L amplitude falls
-    # from 0.44 (t = 10…20) to 0.39 (t = 40…50) and holds at 0.385 from t ≈ 60; the statistics use
-    # t ≥ 60. The domain's length matters (Δx = 0.04: 0.359 with x ≤ 12, 0.392 with x ≤ 24).
+    # from 0.44 (t = 10…20) to 0.39 (t = 40…50) and holds from t ≈ 60 (0.385 with a kick of
+    # σ = 0.2, 0.379 with this one); the statistics use t ≥ 60. The domain's size matters
+    # (Δx = 0.04: 0.359 with x ≤ 12, 0.392 with x ≤ 24, 0.390 with |y| ≤ 4).
     # Offset by Δx/4 and kicked by a weak, wide transverse impulse in the near wake so shedding
     # starts early; wide so that its induced speed (≈ 0.5 U∞) leaves the time step near Δx/U∞.
     cfg = SolverConfig(
@@ -66,9 +67,9 @@ def test_cylinder_strouhal_and_mean_drag(shedding):
     assert cd_mean == pytest.approx(1.34, abs=0.03)
 
 
-@pytest.mark.xfail(reason="goal missed: saturated C_L amplitude 0.385 (t = 60…90, Δx = 0.02, vorticity domain to "
-                          "x = 12) against 0.33 ± 0.02; a longer wake raises it (Δx = 0.04: 0.359 to x = 12, "
-                          "0.392 to x = 24); the traction-based amplitude is ~10 % lower", strict=False)
+@pytest.mark.xfail(reason="goal missed: saturated C_L amplitude 0.379 (t = 60…80, Δx = 0.02, vorticity domain to "
+                          "x = 12; 0.385 with a narrower kick) against 0.33 ± 0.02; a bigger domain raises it "
+                          "(Δx = 0.04: 0.359 to x = 12, 0.392 to x = 24, 0.390 with y to ±4)", strict=False)
 def test_cylinder_lift_amplitude(shedding):
     _, cl_amp, _ = shedding
     assert cl_amp == pytest.approx(0.33, abs=0.02)
@@ -90,9 +91,9 @@ def test_cylinder_surface_traction_drag_matches_forcing(cylinder):
 
 
 @pytest.mark.xfail(reason="goal missed: during shedding the traction-based C_L differs from the forcing-based one by "
-                          "~0.014 (t = 12) to ~0.04 (t = 45), 3–10 % of the C_L amplitude (drag agrees within "
-                          "1.0–1.2 %); at Δx = 0.04 the gap is 12 % of C_L, in phase with it, and not the "
-                          "internal fluid's momentum (its rate is < 0.001)", strict=False)
+                          "~0.014 (t = 12) to ~0.04 (t = 45) and 0.016 at t = 80, 3–10 % of the C_L amplitude "
+                          "(drag agrees within 0.3–1.2 %); at Δx = 0.04 the gap is 12 % of C_L, in phase with it, "
+                          "and not the internal fluid's momentum (its rate is < 0.001)", strict=False)
 def test_cylinder_surface_traction_lift_matches_forcing(cylinder, shedding):
     s, _ = cylinder
     diff, coeff = traction_mismatch(s)
@@ -102,9 +103,10 @@ def test_cylinder_surface_traction_lift_matches_forcing(cylinder, shedding):
 
 
 @pytest.mark.xfail(reason="goal missed: for the thin NACA 0012 the integrated pressure + shear differs "
-                          "from the forcing-based force by 3–5 % while lift dominates (t = 0.9, 1.5) and by "
-                          "14 % when friction dominates (t = 0.3: the wall shear is ~25 % below what the "
-                          "forcing implies) at Δx = 0.02; the cylinder agrees within 0.7 %", strict=False)
+                          "from the forcing-based force by 2.7 % and 5.5 % while lift dominates (t = 0.9, 1.2) "
+                          "and by 11.9 % at t = 0.6, where friction dominates (the wall shear falls short of "
+                          "what the forcing implies) at Δx = 0.02; the cylinder's drag agrees within 0.3–1.2 %",
+                   strict=False)
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
     from solver_fmu.run import steady_state
 

@@ -40,33 +40,19 @@ def test_gust_speed_bound_is_below_the_linear_impulse_bound_and_grows_with_stren
     assert time_step(strong) < time_step(weak) <= time_step(base)
 
 
-def _peak_speeds(cfg: SolverConfig, t_end: float) -> tuple[float, float, Solver]:
-    omega0, force0 = steady_state(cfg)
-    s = Solver(cfg, initial_vorticity=omega0)
-    s.force_points = force0
-    peak = peak_sum = 0.0
-    while s.t < t_end:
-        s.step()
-        u, v = s.velocity(s.psi)
-        peak = max(peak, float(np.abs(u).max()), float(np.abs(v).max()))
-        uc, vc = s.grid.cell_velocity(u, v)
-        peak_sum = max(peak_sum, float((np.abs(uc) + np.abs(vc)).max()))
-    return peak, peak_sum, s
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("Dy", [0.0, 2.0])
 def test_gust_speed_bound_holds_at_the_strongest_corner_of_the_paper_range(Dy):
     """σ = 0.05 (the smallest paper width) at |D| = 2 and 2.83: measured peak speed below the
     bound used by the time-step rule, and the default step inside the stability limit."""
-    cfg = SolverConfig(motion=MotionConfig(kind="fixed"),
-                       gust=GustConfig(Dy=Dy, sigma_x=0.05, sigma_y=0.05, t0=0.3))
-    peak, peak_sum, s = _peak_speeds(cfg, 0.6)
-    bound = 1.0 + gust_speed(cfg)
+    from bench.studies import peak_gust_speed  # the calibration study's own measurement
+
+    m = peak_gust_speed(0.05, Dy, t0=0.3, t_end=0.6)
+    peak, bound = m["peak_speed"], m["bound"]
     print(f"σ = 0.05, D_y = {Dy}: peak speed {peak:.2f} vs bound {bound:.2f}; "
-          f"(|u| + |v|)Δt/Δx = {peak_sum * s.dt / s.grid.h:.3f}")
+          f"(|u| + |v|)Δt/Δx = {m['peak_advective_cfl']:.3f}")
     assert peak <= bound
-    assert peak_sum * s.dt / s.grid.h < ADVECTIVE_LIMIT
+    assert m["peak_advective_cfl"] < ADVECTIVE_LIMIT
 
 
 @pytest.mark.slow

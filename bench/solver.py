@@ -41,7 +41,9 @@ def _instrument(solver: Solver) -> dict:
     sys_ = solver._system
     solver._system = System(
         timed("heat kernel", sys_.heat), timed("LGF Poisson (FFT)", sys_.streamfunction),
-        timed("advection + gust (rhs)", sys_.rhs), timed("no-slip constraint (Schur/CG)", sys_.constrain), sys_.mask)
+        timed("advection + gust (rhs)", sys_.rhs), timed("no-slip constraint (Schur/CG)", sys_.constrain),
+        timed("surface-force corrections (patch heat, compact Poisson)", sys_.heat_compact),
+        timed("surface-force corrections (patch heat, compact Poisson)", sys_.streamfunction_compact), sys_.mask)
     return spent
 
 

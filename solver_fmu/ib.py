@@ -123,36 +123,62 @@ def patch_bounds(grid: Grid, points: np.ndarray, margin: int = 4) -> tuple[int, 
     return i0, i1, j0, j1
 
 
-def schur_matrices(grid: Grid, points: np.ndarray, kernels: list[np.ndarray],
-                   delta: DeltaKind = DeltaKind.ROMA3) -> list[np.ndarray]:
-    """Dense S_τ (2N × 2N, ordering [F_x of all points, F_y of all points] → [u, v]) for each
-    kernel table K_τ[m, n] = (h² G ∗ h_τ)(m, n), m, n ≥ 0 (symmetric in sign)."""
-    i0, i1, j0, j1 = patch_bounds(grid, points)
-    sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
-    cp = Coupling.at(sub, points, delta)
-    n = len(points)
-    # vorticity of every unit point force on the patch: (2N, px, py)
-    sources = np.empty((2 * n, sub.nx, sub.ny))
-    inv_h2 = 1.0 / grid.h**2
-    Eu, Ev = cp.Eu.toarray(), cp.Ev.toarray()
-    zeros_u = np.zeros((sub.nx, sub.ny - 1))
-    zeros_v = np.zeros((sub.nx - 1, sub.ny))
-    for k in range(n):
-        sources[k] = sub.curl(Eu[k].reshape(sub.nx, sub.ny - 1) * inv_h2, zeros_v)
-        sources[n + k] = sub.curl(zeros_u, Ev[k].reshape(sub.nx - 1, sub.ny) * inv_h2)
-    pshape = (sfft.next_fast_len(2 * sub.nx - 1, real=True), sfft.next_fast_len(2 * sub.ny - 1, real=True))
-    src_hat = sfft.rfft2(sources, s=pshape, axes=(1, 2))
-    out = []
-    for K in kernels:
-        k_hat = sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], pshape))
-        psi = sfft.irfft2(src_hat * k_hat, s=pshape, axes=(1, 2))[:, : sub.nx, : sub.ny]
-        u = (psi[:, :, 1:] - psi[:, :, :-1]) / grid.h
-        v = (psi[:, :-1, :] - psi[:, 1:, :]) / grid.h
-        S = np.empty((2 * n, 2 * n))
-        S[:n, :] = (Eu @ u.reshape(2 * n, -1).T)
-        S[n:, :] = (Ev @ v.reshape(2 * n, -1).T)
-        out.append(0.5 * (S + S.T))  # symmetric by construction; remove round-off asymmetry
-    return out
+def _difference(n: int) -> sp.csr_matrix:
+    """(n − 1) × n forward difference: (D f)[k] = f[k + 1] − f[k]."""
+    return sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csr")
+
+
+def velocity_matrix(grid: Grid) -> sp.csr_matrix:
+    """Sparse D: node ψ (flattened) → [u faces; v faces] of :meth:`Grid.velocity` (no stream).
+    Its transpose is the curl of a face field at the interior nodes."""
+    ix, iy = sp.identity(grid.nx, format="csr"), sp.identity(grid.ny, format="csr")
+    return sp.vstack([sp.kron(ix, _difference(grid.ny)), -sp.kron(_difference(grid.nx), iy)]).tocsr() / grid.h
+
+
+class PatchOperator:
+    """S_τ = E Curlᵀ K_τ Curl Eᵀ/h² for one body pose on a patch around it.
+
+    With V = E D (node ψ → point velocity, D :func:`velocity_matrix`) the vorticity of point
+    forces x is Vᵀx/h² (the curl is Dᵀ), so S_τ x = V (K_τ ∗ Vᵀx)/h²: two sparse products and
+    one small FFT pair per application, and the dense S_τ by the same steps on all 2N unit forces."""
+
+    def __init__(self, grid: Grid, points: np.ndarray, kernels: list[np.ndarray], cache: dict,
+                 delta: DeltaKind = DeltaKind.ROMA3) -> None:
+        i0, i1, j0, j1 = patch_bounds(grid, points)
+        self.origin = (i0, j0)  # node (i0, j0) of the grid is node (0, 0) of the patch
+        self.sub = sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
+        self.cp = Coupling.at(sub, points, delta)
+        self.pshape = (sfft.next_fast_len(2 * sub.nx - 1, real=True), sfft.next_fast_len(2 * sub.ny - 1, real=True))
+        key = (sub.nx, sub.ny)
+        if key not in cache:
+            cache[key] = ([sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], self.pshape)) for K in kernels],
+                          velocity_matrix(sub))
+        self.k_hat, D = cache[key]
+        self.V = (sp.block_diag([self.cp.Eu, self.cp.Ev], format="csr") @ D).tocsr()  # (2N, patch nodes)
+        self.Vt = (self.V.T / grid.h**2).tocsr()
+        self.n = len(points)
+
+    def _point_velocity(self, which: int, w: np.ndarray) -> np.ndarray:
+        """V (K_which ∗ w) for node vorticities w of shape (…, patch nodes)."""
+        sub, lead = self.sub, w.shape[:-1]
+        w = w.reshape(*lead, sub.nx, sub.ny)
+        spec = sfft.rfft2(w, s=self.pshape, axes=(-2, -1)) * self.k_hat[which]
+        psi = sfft.irfft2(spec, s=self.pshape, axes=(-2, -1))[..., : sub.nx, : sub.ny]
+        flat = psi.reshape(-1, sub.nx * sub.ny)
+        return (self.V @ flat.T).T.reshape(*lead, -1)
+
+    def apply(self, which: int, x: np.ndarray) -> np.ndarray:
+        """S_which x for stacked forces x = [F_x of all points, F_y of all points]."""
+        return self._point_velocity(which, self.Vt @ x)
+
+    def dense(self) -> list[np.ndarray]:
+        """Every S_τ as a dense symmetric 2N × 2N matrix (columns: responses to unit forces)."""
+        sources = self.Vt.toarray().T  # (2N, patch nodes)
+        out = []
+        for which in range(len(self.k_hat)):
+            S = self._point_velocity(which, sources)
+            out.append(0.5 * (S + S.T))  # symmetric by construction; remove round-off asymmetry
+        return out
 
 
 class SchurSolver:
@@ -167,29 +193,6 @@ class SchurSolver:
         n = len(rhs)
         x = sla.cho_solve(self.factors[which], np.concatenate([rhs[:, 0], rhs[:, 1]]), check_finite=False)
         return np.stack([x[:n], x[n:]], axis=1)
-
-
-class PatchOperator:
-    """Matrix-free S_τ x for the current pose, by one patch FFT per application."""
-
-    def __init__(self, grid: Grid, points: np.ndarray, kernels: list[np.ndarray], cache: dict,
-                 delta: DeltaKind = DeltaKind.ROMA3) -> None:
-        i0, i1, j0, j1 = patch_bounds(grid, points)
-        self.sub = sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
-        self.cp = Coupling.at(sub, points, delta)
-        self.pshape = (sfft.next_fast_len(2 * sub.nx - 1, real=True), sfft.next_fast_len(2 * sub.ny - 1, real=True))
-        key = (sub.nx, sub.ny)
-        if key not in cache:
-            cache[key] = [sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], self.pshape)) for K in kernels]
-        self.k_hat = cache[key]
-        self.n = len(points)
-
-    def apply(self, which: int, x: np.ndarray) -> np.ndarray:
-        n, sub = self.n, self.sub
-        w = self.cp.vorticity_source(np.stack([x[:n], x[n:]], axis=1))
-        psi = sfft.irfft2(sfft.rfft2(w, s=self.pshape) * self.k_hat[which], s=self.pshape)[: sub.nx, : sub.ny]
-        vel = self.cp.interpolate(*sub.velocity(psi))
-        return np.concatenate([vel[:, 0], vel[:, 1]])
 
 
 class MovingSchurSolver:
@@ -217,7 +220,7 @@ class MovingSchurSolver:
             self.current_is_reference = False
 
     def _rebuild(self) -> None:
-        self.reference = SchurSolver(schur_matrices(self.grid, self._points, self.kernels, self.delta))
+        self.reference = SchurSolver(self.current.dense())
         self.current_is_reference = True
         self.builds += 1
 

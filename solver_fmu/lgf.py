@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import scipy.fft as sfft
-from scipy.special import roots_legendre
+from scipy.ndimage import correlate1d
+from scipy.special import ive, roots_legendre
 
 EULER_GAMMA = 0.5772156649015329
 
@@ -142,11 +143,21 @@ class RealConvolution:
         self._inv = pyfftw.builders.irfft2(self._spec_in, s=pshape, threads=workers, planner_effort="FFTW_MEASURE",
                                            avoid_copy=True)
         self._in[:] = 0.0  # planning may scribble on the buffers; the padding stays zero from here on
+        self._last: tuple[slice, slice] | None = None
 
     def forward(self, field: np.ndarray) -> np.ndarray:
         """Spectrum of ``field`` zero-padded (a view of an internal buffer: use before the next call)."""
         nx, ny = self.shape
         self._in[:nx, :ny] = field
+        return self._fwd()
+
+    def forward_local(self, i0: int, j0: int, local: np.ndarray) -> np.ndarray:
+        """Spectrum of a field that is zero except for ``local`` at nodes (i0…, j0…); only the
+        previous local block is cleared (use instead of :meth:`forward`, not mixed with it)."""
+        if self._last is not None:
+            self._in[self._last] = 0.0
+        self._last = (slice(i0, i0 + local.shape[0]), slice(j0, j0 + local.shape[1]))
+        self._in[self._last] = local
         return self._fwd()
 
     def apply(self, symbol: np.ndarray) -> np.ndarray:
@@ -171,17 +182,66 @@ class FreeSpacePoisson:
         kernel = circulant_embedding(lgf_table(nx, ny), self.pshape)
         self.symbol = sfft.rfft2(kernel) * h * h  # ψ̂ = symbol · ω̂
         self._fft = RealConvolution(self.shape, self.pshape, self.workers)
-        px, py = self.pshape
-        kx = 2 * np.pi * np.fft.fftfreq(px)[:, None]
-        ky = 2 * np.pi * np.fft.rfftfreq(py)[None, :]
-        #: Fourier symbol of −L on the unit lattice (for heat kernels e^{aL})
-        self.minus_laplacian_symbol = (2 - 2 * np.cos(kx)) + (2 - 2 * np.cos(ky))
 
     def solve(self, omega: np.ndarray) -> np.ndarray:
         """Streamfunction of vorticity ``omega`` (free-space, ψ(0,0)-normalised LGF)."""
         self._fft.forward(omega)
         return self._fft.apply(self.symbol)
 
-    def heat_symbol(self, a: float) -> np.ndarray:
-        """Symbol of the exact discrete heat kernel e^{a L} (a = ν τ / h²)."""
-        return np.exp(-a * self.minus_laplacian_symbol)
+
+def heat_kernel_1d(a: float, tol: float = 1e-15) -> np.ndarray:
+    """e^{−2a} I_m(2a), |m| ≤ M: the exact 1D lattice heat kernel e^{a ∂²} (a = ντ/h²), truncated
+    where it falls below ``tol``; the 2D kernel e^{aL} is its tensor product."""
+    m = 1
+    while ive(m, 2 * a) > tol:
+        m += 1
+    return ive(np.arange(-m, m + 1), 2 * a)
+
+
+def kernel_table(nx: int, ny: int, h: float, a: float = 0.0) -> np.ndarray:
+    """K(m, n) = h² (G ∗ e^{aL} δ)(m, n) for 0 ≤ m < nx, 0 ≤ n < ny: the streamfunction of a unit
+    node vorticity after a heat step a = ντ/h² (a = 0: h²G). Formed by direct convolution of the
+    LGF table with the 1D heat kernels, so it is exact at every offset."""
+    if a == 0.0:
+        return h * h * lgf_table(nx, ny)
+    k = heat_kernel_1d(a)
+    m = len(k) // 2
+    g = lgf_table(nx + m, ny + m)
+    full = g[np.abs(np.arange(-(nx + m - 1), nx + m))][:, np.abs(np.arange(-(ny + m - 1), ny + m))]
+    full = correlate1d(correlate1d(full, k, axis=0, mode="constant"), k, axis=1, mode="constant")
+    return h * h * full[nx + m - 1 : 2 * nx + m - 1, ny + m - 1 : 2 * ny + m - 1]
+
+
+class CompactPoisson:
+    """Streamfunction on the whole (nx, ny) grid of a source that vanishes outside a fixed
+    ``box`` (i0, i1, j0, j1), for each kernel table K(m, n) of ``tables`` (:func:`kernel_table`).
+
+    A circular convolution of length L reproduces the linear one for every target in the grid
+    and source in the box once L ≥ n + (box width) − 1, so the transforms are about a third of
+    the size of :class:`FreeSpacePoisson`'s (2n − 1). Used for the surface-force corrections:
+    the body's forcing lives on a small patch."""
+
+    def __init__(self, shape: tuple[int, int], box: tuple[int, int, int, int], tables: list[np.ndarray]) -> None:
+        nx, ny = shape
+        i0, i1, j0, j1 = box
+        if not (0 <= i0 < i1 <= nx and 0 <= j0 < j1 <= ny):
+            raise ValueError(f"box {box} is not inside the grid {shape}")
+        self.shape, self.box = shape, box
+        self.pshape = (_fast_even(nx + i1 - i0 - 1), _fast_even(ny + j1 - j0 - 1))
+        px, py = self.pshape
+        # buffer index = grid index; offset d = target − source lies in [−(i1 − 1), nx − 1 − i0]
+        dx = np.arange(px)
+        dx = np.abs(np.where(dx <= nx - 1 - i0, dx, dx - px))
+        dy = np.arange(py)
+        dy = np.abs(np.where(dy <= ny - 1 - j0, dy, dy - py))
+        dx, dy = np.minimum(dx, nx - 1), np.minimum(dy, ny - 1)  # the gap is never used
+        self.spectra = [sfft.rfft2(t[np.ix_(dx, dy)]) for t in tables]
+        self._fft = RealConvolution(shape, self.pshape, fft_workers())
+
+    def solve(self, which: int, i0: int, j0: int, local: np.ndarray) -> np.ndarray:
+        """K_which ∗ s on the grid, for s = ``local`` at nodes (i0…, j0…) (inside the box)."""
+        b0, b1, c0, c1 = self.box
+        if i0 < b0 or j0 < c0 or i0 + local.shape[0] > b1 or j0 + local.shape[1] > c1:
+            raise ValueError(f"source block at ({i0}, {j0}) of shape {local.shape} leaves the box {self.box}")
+        self._fft.forward_local(i0, j0, local)
+        return self._fft.apply(self.spectra[which])

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.ndimage import correlate1d, map_coordinates
-from scipy.special import ive
 
 from . import __version__
 from .bodies import PAPER_SENSORS, make_body
@@ -21,10 +20,10 @@ from .config import DeltaKind, MotionKind, SolverConfig
 from .errors import BlowUpError, StateError
 from .grid import Grid
 from .gust import Gust
-from .ib import Coupling, MovingSchurSolver
-from .lgf import FreeSpacePoisson
+from .ib import Coupling, MovingSchurSolver, patch_bounds
+from .lgf import CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table
 from .motion import Motion, pose, rotation
-from .stepper import System, if_herk_step
+from .stepper import Compact, System, if_herk_step
 
 #: The explicit part of IF-HERK has the stability polynomial R(z) = 1 + z + z²/2 + z³/6 (that of
 #: classical RK3: the tableau is third order), stable on the imaginary axis for |z| ≤ √3; the
@@ -88,14 +87,6 @@ def time_step(cfg: SolverConfig) -> float:
     return cfg.dt if cfg.dt is not None else auto_time_step(cfg, body_radius(cfg))
 
 
-def _heat_kernel_1d(a: float, tol: float = 1e-15) -> np.ndarray:
-    """e^{−2a} I_m(2a): the exact 1D lattice heat kernel, truncated below ``tol``."""
-    m = 1
-    while ive(m, 2 * a) > tol:
-        m += 1
-    return ive(np.arange(-m, m + 1), 2 * a)
-
-
 @dataclass
 class Diagnostics:
     t: float
@@ -147,17 +138,11 @@ class Solver:
         self.U = np.asarray(cfg.freestream, float)
         self.poisson = FreeSpacePoisson(g.nx, g.ny, g.h)
         self._pressure_poisson: FreeSpacePoisson | None = None
-        self._kernels1d = {
-            1: _heat_kernel_1d(self.nu * self.dt / 3 / g.h**2),
-            2: _heat_kernel_1d(2 * self.nu * self.dt / 3 / g.h**2),
-        }
-        # K_τ = h² G ∗ h_τ tables for the Schur complements (τ = Δt/3, 2Δt/3, 0)
-        self._schur_kernels = []
-        for a in (self.nu * self.dt / 3 / g.h**2, 2 * self.nu * self.dt / 3 / g.h**2, 0.0):
-            spec = self.poisson.symbol * self.poisson.heat_symbol(a)
-            self._schur_kernels.append(
-                np.fft.irfft2(spec, s=self.poisson.pshape)[: g.nx, : g.ny].copy()
-            )
+        a1, a2 = self.nu * self.dt / 3 / g.h**2, 2 * self.nu * self.dt / 3 / g.h**2
+        self._kernels1d = {1: heat_kernel_1d(a1), 2: heat_kernel_1d(a2)}
+        # K_τ = h² G ∗ h_τ tables (τ = Δt/3, 2Δt/3, 0): the Schur complements and the
+        # streamfunction of the surface forcing
+        self._schur_kernels = [kernel_table(g.nx, g.ny, g.h, a) for a in (a1, a2, 0.0)]
         self.gust = Gust(cfg.gust, g) if cfg.gust is not None else None
         fr = cfg.sensors if cfg.sensors is not None else PAPER_SENSORS
         self.sensor_fractions = np.asarray(fr if self.body is not None else (), float)
@@ -173,9 +158,15 @@ class Solver:
         self.step_index = 0
         self.max_cfl = 0.0  # largest (|u| + |v|)Δt/Δx seen by check_health
         self._pose_alpha: float | None = None
-        self._coupling: Coupling | None = None
+        self._coupling: tuple[float, Coupling] | None = None  # full-grid E at a pose (diagnostics)
         self._delta = cfg.body.delta if cfg.body is not None else DeltaKind.ROMA3
         self._schur = MovingSchurSolver(g, self._schur_kernels, delta=self._delta)
+        self._compact = None
+        if self.body is not None:
+            # every pose's patch lies in the disc of radius r_body about the pivot
+            lo, hi = self.pivot - r_body, self.pivot + r_body
+            box = patch_bounds(g, np.array([lo, hi]), margin=6)
+            self._compact = CompactPoisson((g.nx, g.ny), box, self._schur_kernels)
         # a pose change below this angle moves no surface point by more than 1e-9 Δx
         self._pose_tol = 1e-9 * g.h / max(r_body, g.h)
         self.omega = np.zeros((g.nx, g.ny)) if initial_vorticity is None else np.array(initial_vorticity, float)
@@ -183,7 +174,8 @@ class Solver:
             raise StateError(f"initial vorticity has shape {self.omega.shape}, expected {(g.nx, g.ny)}")
         self.psi = self.poisson.solve(self.omega)
         self.force_points = np.zeros((0 if self.body is None else self.body.n, 2))  # on the fluid
-        self._system = System(self.heat, self.poisson.solve, self.rhs, self.constrain, self.mask)
+        self._system = System(self.heat, self.poisson.solve, self.rhs, self.constrain, self.heat_compact,
+                              self.streamfunction_compact, self.mask)
 
     # -- pieces the stepper uses ------------------------------------------------------------
     def mask(self, w: np.ndarray) -> np.ndarray:
@@ -195,6 +187,18 @@ class Solver:
         k = self._kernels1d[which]
         out = correlate1d(correlate1d(w, k, axis=0, mode="constant"), k, axis=1, mode="constant")
         return self.mask(out)
+
+    def heat_compact(self, b: Compact, which: int) -> Compact:
+        """The heat step of a compact field, on its patch grown by the kernel's reach."""
+        k = self._kernels1d[which]
+        m = len(k) // 2
+        padded = np.pad(b.data, m)
+        out = correlate1d(correlate1d(padded, k, axis=0, mode="constant"), k, axis=1, mode="constant")
+        return Compact(b.i0 - m, b.j0 - m, out)
+
+    def streamfunction_compact(self, b: Compact, which: int) -> np.ndarray:
+        """ψ(H_which b) on the grid (which = 0: ψ(b)), by the compact-source convolution."""
+        return self._compact.solve({1: 0, 2: 1, 0: 2}[which], b.i0, b.j0, b.data)
 
     def velocity(self, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.grid.velocity(psi, (self.U[0], self.U[1]))
@@ -217,23 +221,33 @@ class Solver:
     def schur_builds(self) -> int:
         return self._schur.builds
 
-    def _operators_at(self, alpha: float, points: np.ndarray) -> tuple[Coupling, MovingSchurSolver]:
+    def _schur_at(self, alpha: float, points: np.ndarray) -> MovingSchurSolver:
         if self._pose_alpha is None or abs(alpha - self._pose_alpha) > self._pose_tol:
-            self._coupling = Coupling.at(self.grid, points, self._delta)
             self._schur.set_pose(points)
             self._pose_alpha = alpha
-        return self._coupling, self._schur
+        return self._schur
+
+    def _coupling_at(self, alpha: float, points: np.ndarray) -> Coupling:
+        """E on the full grid at this pose (the diagnostics' force regularization)."""
+        if self._coupling is None or abs(alpha - self._coupling[0]) > self._pose_tol:
+            self._coupling = (alpha, Coupling.at(self.grid, points, self._delta))
+        return self._coupling[1]
 
     def constrain(self, z, psi_z, t, coeff, which):
+        """Surface forces F that cancel the slip of ψ_z, and their vorticity B F on the pose's
+        patch (the interpolation and the curl need only the patch)."""
         if self.body is None:
-            return self.force_points, np.zeros_like(z)
+            return self.force_points, None
         pts, vel, kin = self.body_state(t)
-        coupling, schur = self._operators_at(kin[0], pts)
-        u, v = self.velocity(psi_z)
-        slip = vel - coupling.interpolate(u, v)
+        schur = self._schur_at(kin[0], pts)
+        patch = schur.current
+        i0, j0 = patch.origin
+        sub = patch.sub
+        u, v = sub.velocity(psi_z[i0 : i0 + sub.nx, j0 : j0 + sub.ny], (self.U[0], self.U[1]))
+        slip = vel - patch.cp.interpolate(u, v)
         # schur index: kernels ordered (Δt/3, 2Δt/3, 0) ↔ which = 1, 2, 0
         F = schur.solve({1: 0, 2: 1, 0: 2}[which], slip / coeff)
-        return F, coupling.vorticity_source(F)
+        return F, Compact(i0, j0, patch.cp.vorticity_source(F))
 
     # -- marching ---------------------------------------------------------------------------
     def step(self) -> None:
@@ -298,8 +312,7 @@ class Solver:
         sx, sy = -qx, -qy
         if self.body is not None:
             pts, _, kin = self.body_state(self.t)
-            coupling, _ = self._operators_at(kin[0], pts)
-            fu, fv = coupling.regularize(self.force_points)
+            fu, fv = self._coupling_at(kin[0], pts).regularize(self.force_points)
             sx, sy = sx + fu, sy + fv
         if self.gust is not None:
             gx, gy = self.gust.force(self.t)

@@ -1,0 +1,114 @@
+"""The fast paths of the time step against their plain definitions.
+
+The step uses three shortcuts (README, "Cost of a step"): heat-stepped LGF tables built by
+direct convolution, the streamfunction of a compact source by a smaller circular convolution,
+and the Schur complement applied on a patch around the body by fused sparse operators. Each is
+checked here against the full-grid composition it replaces."""
+
+import numpy as np
+import pytest
+from scipy.ndimage import correlate1d
+
+from solver_fmu.bodies import make_body
+from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
+from solver_fmu.grid import Grid
+from solver_fmu.ib import Coupling, PatchOperator
+from solver_fmu.lgf import CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table, lgf_table
+from solver_fmu.motion import pose
+from solver_fmu.solver import Solver
+
+
+def _heat(field: np.ndarray, a: float) -> np.ndarray:
+    k = heat_kernel_1d(a)
+    return correlate1d(correlate1d(field, k, axis=0, mode="constant"), k, axis=1, mode="constant")
+
+
+def test_heat_kernel_is_a_normalised_semigroup():
+    a, b = 0.13, 0.29
+    ka, kb, kab = heat_kernel_1d(a), heat_kernel_1d(b), heat_kernel_1d(a + b)
+    assert ka.sum() == pytest.approx(1.0, abs=1e-14)
+    composed = np.convolve(ka, kb)
+    m = (len(composed) - len(kab)) // 2
+    assert m >= 0
+    assert np.abs(composed[m : len(composed) - m] - kab).max() < 1e-15
+    assert np.abs(np.delete(composed, np.s_[m : len(composed) - m])).max() < 1e-15
+
+
+@pytest.mark.parametrize("a", [0.0, 0.05, 0.4])
+def test_kernel_table_is_the_streamfunction_of_a_heat_stepped_point_vortex(a):
+    nx, ny, h = 41, 31, 0.05
+    delta = np.zeros((nx, ny))
+    delta[20, 15] = 1.0
+    psi = FreeSpacePoisson(nx, ny, h).solve(_heat(delta, a) if a else delta)
+    K = kernel_table(nx, ny, h, a)
+    assert K.shape == (nx, ny)
+    assert np.abs(psi[20:, 15:] - K[:21, :16]).max() < 1e-13 * np.abs(K).max()
+    if a == 0.0:
+        assert np.array_equal(K, h * h * lgf_table(nx, ny))
+
+
+def test_compact_poisson_equals_the_full_solve_anywhere_in_its_box():
+    nx, ny, h, a = 61, 45, 0.05, 0.2
+    tables = [kernel_table(nx, ny, h, a), kernel_table(nx, ny, h)]
+    box = (12, 40, 12, 30)  # the heat kernel's reach (11 nodes) stays inside the grid
+    cp = CompactPoisson((nx, ny), box, tables)
+    full = FreeSpacePoisson(nx, ny, h)
+    local = np.random.default_rng(3).standard_normal((12, 9))
+    assert len(heat_kernel_1d(a)) // 2 <= 11
+    for i0, j0 in [(12, 12), (28, 21), (19, 16), (12, 12)]:  # corners, middle, back to the first
+        src = np.zeros((nx, ny))
+        src[i0 : i0 + 12, j0 : j0 + 9] = local
+        for which, ref in ((0, full.solve(_heat(src, a))), (1, full.solve(src))):
+            out = cp.solve(which, i0, j0, local)
+            assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
+    with pytest.raises(ValueError, match="leaves the box"):
+        cp.solve(0, 5, 12, local)
+    with pytest.raises(ValueError, match="not inside the grid"):
+        CompactPoisson((nx, ny), (0, 70, 0, 10), tables)
+
+
+@pytest.fixture(scope="module")
+def patch_case():
+    h, dt_nu = 0.04, 0.3 * 0.04**2
+    grid = Grid.covering((-1.0, 2.0, -1.0, 1.0), h)
+    body = make_body(BodyConfig(), h)
+    points, _ = pose(body.points, np.array([0.25, 0.0]), 0.3, 0.0)  # pitched: off the grid lines
+    a_values = (dt_nu / h**2, 0.0)
+    tables = [kernel_table(grid.nx, grid.ny, h, a) for a in a_values]
+    return grid, points, tables, a_values
+
+
+def test_patch_schur_operator_equals_the_full_grid_composition(patch_case):
+    grid, points, tables, a_values = patch_case
+    op = PatchOperator(grid, points, tables, {})
+    full = Coupling.at(grid, points)
+    poisson = FreeSpacePoisson(grid.nx, grid.ny, grid.h)
+    n = len(points)
+    x = np.random.default_rng(5).standard_normal(2 * n)
+    for which, a in enumerate(a_values):
+        w = full.vorticity_source(np.stack([x[:n], x[n:]], axis=1))
+        vel = full.interpolate(*grid.velocity(poisson.solve(_heat(w, a) if a else w)))
+        ref = np.concatenate([vel[:, 0], vel[:, 1]])
+        assert np.abs(op.apply(which, x) - ref).max() < 1e-12 * np.abs(ref).max()
+
+
+def test_dense_schur_complement_is_symmetric_positive_definite_and_matches_apply(patch_case):
+    grid, points, tables, _ = patch_case
+    op = PatchOperator(grid, points, tables, {})
+    dense = op.dense()
+    e = np.eye(2 * len(points))
+    for which, S in enumerate(dense):
+        assert np.array_equal(S, S.T)
+        assert np.linalg.eigvalsh(S).min() > 0
+        cols = np.stack([op.apply(which, e[:, k]) for k in range(0, 2 * len(points), 7)], axis=1)
+        assert np.abs(S[:, ::7] - cols).max() < 1e-12 * np.abs(S).max()
+
+
+def test_step_carries_the_streamfunction_of_its_vorticity():
+    """ψ after a step is assembled from compact corrections; it must be ψ(ω) itself."""
+    cfg = SolverConfig(dx=0.04, start="rest", motion=MotionConfig(K=1.0, t_ramp=0.0),
+                       gust=GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, t0=0.05))
+    s = Solver(cfg)
+    s.advance(0.1)
+    ref = s.poisson.solve(s.omega)
+    assert np.abs(s.psi - ref).max() < 1e-12 * np.abs(ref).max()

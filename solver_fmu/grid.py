@@ -91,6 +91,33 @@ class Grid:
         qy[:, 1:-1] = w_v[:, 1:-1] * u_at_v
         return qx, qy
 
+    def advection(self, omega: np.ndarray, psi: np.ndarray, U: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """−curl(ω ẑ × u) at the nodes for u = U + ∇×ψẑ: the composition of :meth:`velocity`,
+        :meth:`lamb` and :meth:`curl`, with the averages folded together (fewer full-size passes)."""
+        h = self.h
+        u = psi[:, 1:] - psi[:, :-1]
+        u *= 1.0 / h
+        if U[0]:
+            u += U[0]
+        v = psi[:-1, :] - psi[1:, :]
+        v *= 1.0 / h
+        if U[1]:
+            v += U[1]
+        vs = v[:, :-1] + v[:, 1:]  # 2 × v averaged along y, at cell centres
+        us = u[:-1, :] + u[1:, :]  # 2 × u averaged along x, at cell centres
+        qx = vs[:-1] + vs[1:]  # 4 × v at the interior u faces
+        qx *= omega[1:-1, 1:] + omega[1:-1, :-1]  # × 2ω there
+        qy = us[:, :-1] + us[:, 1:]  # 4 × u at the interior v faces
+        qy *= omega[1:, 1:-1] + omega[:-1, 1:-1]
+        # Lamb vector (−ω v, ω u) = (−qx, qy)/8; minus its curl at the interior nodes
+        r = np.zeros_like(omega)
+        ri = r[1:-1, 1:-1]
+        np.subtract(qy[1:, :], qy[:-1, :], out=ri)
+        ri += qx[:, 1:]
+        ri -= qx[:, :-1]
+        ri *= -0.125 / h
+        return r
+
     def cell_velocity(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Face velocities averaged to the cell centres, each of shape (nx−1, ny−1)."""
         return 0.5 * (u[1:, :] + u[:-1, :]), 0.5 * (v[:, 1:] + v[:, :-1])

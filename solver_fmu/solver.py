@@ -20,7 +20,7 @@ from .config import DeltaKind, MotionKind, SolverConfig
 from .errors import BlowUpError, StateError
 from .grid import Grid
 from .gust import Gust
-from .ib import Coupling, MovingSchurSolver, patch_bounds
+from .ib import MovingSchurSolver, patch_bounds
 from .lgf import CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table
 from .motion import Motion, pose, rotation
 from .stepper import Compact, System, if_herk_step
@@ -158,7 +158,6 @@ class Solver:
         self.step_index = 0
         self.max_cfl = 0.0  # largest (|u| + |v|)Δt/Δx seen by check_health
         self._pose_alpha: float | None = None
-        self._coupling: tuple[float, Coupling] | None = None  # full-grid E at a pose (diagnostics)
         self._delta = cfg.body.delta if cfg.body is not None else DeltaKind.ROMA3
         self._schur = MovingSchurSolver(g, self._schur_kernels, delta=self._delta)
         self._compact = None
@@ -204,10 +203,7 @@ class Solver:
         return self.grid.velocity(psi, (self.U[0], self.U[1]))
 
     def rhs(self, w: np.ndarray, psi: np.ndarray, t: float) -> np.ndarray:
-        u, v = self.velocity(psi)
-        qx, qy = self.grid.lamb(w, u, v)
-        r = self.grid.curl(qx, qy)
-        np.negative(r, out=r)
+        r = self.grid.advection(w, psi, (self.U[0], self.U[1]))
         if self.gust is not None:
             self.gust.add_vorticity_source(r, t)
         return r
@@ -226,12 +222,6 @@ class Solver:
             self._schur.set_pose(points)
             self._pose_alpha = alpha
         return self._schur
-
-    def _coupling_at(self, alpha: float, points: np.ndarray) -> Coupling:
-        """E on the full grid at this pose (the diagnostics' force regularization)."""
-        if self._coupling is None or abs(alpha - self._coupling[0]) > self._pose_tol:
-            self._coupling = (alpha, Coupling.at(self.grid, points, self._delta))
-        return self._coupling[1]
 
     def constrain(self, z, psi_z, t, coeff, which):
         """Surface forces F that cancel the slip of ψ_z, and their vorticity B F on the pose's
@@ -312,8 +302,11 @@ class Solver:
         sx, sy = -qx, -qy
         if self.body is not None:
             pts, _, kin = self.body_state(self.t)
-            fu, fv = self._coupling_at(kin[0], pts).regularize(self.force_points)
-            sx, sy = sx + fu, sy + fv
+            patch = self._schur_at(kin[0], pts).current  # the forcing lives on the pose's patch
+            fu, fv = patch.cp.regularize(self.force_points)
+            (i0, j0), sub = patch.origin, patch.sub
+            sx[i0 : i0 + sub.nx, j0 : j0 + sub.ny - 1] += fu
+            sy[i0 : i0 + sub.nx - 1, j0 : j0 + sub.ny] += fv
         if self.gust is not None:
             gx, gy = self.gust.force(self.t)
             sx, sy = sx + gx, sy + gy

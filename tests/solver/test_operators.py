@@ -112,3 +112,14 @@ def test_step_carries_the_streamfunction_of_its_vorticity():
     s.advance(0.1)
     ref = s.poisson.solve(s.omega)
     assert np.abs(s.psi - ref).max() < 1e-12 * np.abs(ref).max()
+
+
+def test_fused_advection_equals_minus_the_curl_of_the_lamb_vector():
+    grid = Grid(-1.0, -0.5, 0.05, 37, 23)
+    rng = np.random.default_rng(11)
+    omega, psi = rng.standard_normal((2, grid.nx, grid.ny))
+    for U in ((0.0, 0.0), (1.0, -0.3)):
+        u, v = grid.velocity(psi, U)
+        ref = -grid.curl(*grid.lamb(omega, u, v))
+        out = grid.advection(omega, psi, U)
+        assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()

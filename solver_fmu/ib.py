@@ -57,10 +57,10 @@ DELTA_FUNCTIONS: dict[DeltaKind, Callable[[np.ndarray], np.ndarray]] = {
 }
 
 
-def interpolation_matrix(points: np.ndarray, fx0: float, fy0: float, h: float, shape: tuple[int, int],
-                         delta: DeltaKind = DeltaKind.ROMA3) -> sp.csr_matrix:
-    """Sparse E: face values (flattened, C order, of a face array of ``shape`` whose entry
-    (i, j) sits at (fx0 + i h, fy0 + j h)) → values at ``points`` (N, 2)."""
+def _stencil(points: np.ndarray, fx0: float, fy0: float, h: float, shape: tuple[int, int],
+             delta: DeltaKind) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(point, i, j, weight) of every nonzero delta weight of the 4 × 4 face windows of ``points``
+    on a face array of ``shape`` whose entry (i, j) sits at (fx0 + i h, fy0 + j h)."""
     phi = DELTA_FUNCTIONS[delta]
     n = len(points)
     gx = (points[:, 0] - fx0) / h
@@ -70,14 +70,35 @@ def interpolation_matrix(points: np.ndarray, fx0: float, fy0: float, h: float, s
     wx = phi(gx[:, None] - ix)
     wy = phi(gy[:, None] - iy)
     rows = np.repeat(np.arange(n), 16)
-    cols_i = np.repeat(ix, 4, axis=1)
-    cols_j = np.tile(iy, (1, 4))
+    ci = np.repeat(ix, 4, axis=1).ravel()
+    cj = np.tile(iy, (1, 4)).ravel()
     w = (np.repeat(wx, 4, axis=1) * np.tile(wy, (1, 4))).ravel()
-    ci, cj = cols_i.ravel(), cols_j.ravel()
-    ok = (w != 0) & (ci >= 0) & (ci < shape[0]) & (cj >= 0) & (cj < shape[1])
-    if not np.all(ok | (w == 0)):
+    nz = w != 0
+    if np.any(nz & ((ci < 0) | (ci >= shape[0]) | (cj < 0) | (cj >= shape[1]))):
         raise ValueError("a surface point is too close to the domain edge for its delta stencil")
-    return sp.csr_matrix((w[ok], (rows[ok], ci[ok] * shape[1] + cj[ok])), shape=(n, shape[0] * shape[1]))
+    return rows[nz], ci[nz], cj[nz], w[nz]
+
+
+def interpolation_matrix(points: np.ndarray, fx0: float, fy0: float, h: float, shape: tuple[int, int],
+                         delta: DeltaKind = DeltaKind.ROMA3) -> sp.csr_matrix:
+    """Sparse E: face values (flattened, C order, of a face array of ``shape`` whose entry
+    (i, j) sits at (fx0 + i h, fy0 + j h)) → values at ``points`` (N, 2)."""
+    rows, ci, cj, w = _stencil(points, fx0, fy0, h, shape, delta)
+    return sp.csr_matrix((w, (rows, ci * shape[1] + cj)), shape=(len(points), shape[0] * shape[1]))
+
+
+def point_velocity_matrix(grid: Grid, points: np.ndarray, delta: DeltaKind = DeltaKind.ROMA3) -> sp.csr_matrix:
+    """Sparse V = E D: node ψ (flattened) → [u at the points; v at the points] (no stream), with
+    u = (ψ[i, j+1] − ψ[i, j])/h on u faces and v = (ψ[i, j] − ψ[i+1, j])/h on v faces (the
+    composition of :meth:`Grid.velocity` and the two interpolation matrices, in one pass). Its
+    transpose is the curl of the regularized point forces (times h²)."""
+    h, n, ny = grid.h, len(points), grid.ny
+    ru, iu, ju, wu = _stencil(points, grid.x0, grid.y0 + 0.5 * h, h, (grid.nx, grid.ny - 1), delta)
+    rv, iv, jv, wv = _stencil(points, grid.x0 + 0.5 * h, grid.y0, h, (grid.nx - 1, grid.ny), delta)
+    rows = np.concatenate([ru, ru, rv + n, rv + n])
+    cols = np.concatenate([iu * ny + ju + 1, iu * ny + ju, iv * ny + jv, (iv + 1) * ny + jv])
+    vals = np.concatenate([wu, -wu, wv, -wv]) / h
+    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, grid.nx * ny))
 
 
 @dataclass
@@ -123,22 +144,10 @@ def patch_bounds(grid: Grid, points: np.ndarray, margin: int = 4) -> tuple[int, 
     return i0, i1, j0, j1
 
 
-def _difference(n: int) -> sp.csr_matrix:
-    """(n − 1) × n forward difference: (D f)[k] = f[k + 1] − f[k]."""
-    return sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csr")
-
-
-def velocity_matrix(grid: Grid) -> sp.csr_matrix:
-    """Sparse D: node ψ (flattened) → [u faces; v faces] of :meth:`Grid.velocity` (no stream).
-    Its transpose is the curl of a face field at the interior nodes."""
-    ix, iy = sp.identity(grid.nx, format="csr"), sp.identity(grid.ny, format="csr")
-    return sp.vstack([sp.kron(ix, _difference(grid.ny)), -sp.kron(_difference(grid.nx), iy)]).tocsr() / grid.h
-
-
 class PatchOperator:
     """S_τ = E Curlᵀ K_τ Curl Eᵀ/h² for one body pose on a patch around it.
 
-    With V = E D (node ψ → point velocity, D :func:`velocity_matrix`) the vorticity of point
+    With V = E D (node ψ → point velocity, :func:`point_velocity_matrix`) the vorticity of point
     forces x is Vᵀx/h² (the curl is Dᵀ), so S_τ x = V (K_τ ∗ Vᵀx)/h²: two sparse products and
     one small FFT pair per application, and the dense S_τ by the same steps on all 2N unit forces."""
 
@@ -147,16 +156,33 @@ class PatchOperator:
         i0, i1, j0, j1 = patch_bounds(grid, points)
         self.origin = (i0, j0)  # node (i0, j0) of the grid is node (0, 0) of the patch
         self.sub = sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
-        self.cp = Coupling.at(sub, points, delta)
+        self.points, self.delta = points, delta
         self.pshape = (sfft.next_fast_len(2 * sub.nx - 1, real=True), sfft.next_fast_len(2 * sub.ny - 1, real=True))
         key = (sub.nx, sub.ny)
         if key not in cache:
-            cache[key] = ([sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], self.pshape)) for K in kernels],
-                          velocity_matrix(sub))
-        self.k_hat, D = cache[key]
-        self.V = (sp.block_diag([self.cp.Eu, self.cp.Ev], format="csr") @ D).tocsr()  # (2N, patch nodes)
+            cache[key] = [sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], self.pshape)) for K in kernels]
+        self.k_hat = cache[key]
+        self.V = point_velocity_matrix(sub, points, delta)  # (2N, patch nodes)
         self.Vt = (self.V.T / grid.h**2).tocsr()
         self.n = len(points)
+        self._cp: Coupling | None = None
+
+    @property
+    def cp(self) -> Coupling:
+        """E and Eᵀ on the patch's faces (the diagnostics' force density), built on first use."""
+        if self._cp is None:
+            self._cp = Coupling.at(self.sub, self.points, self.delta)
+        return self._cp
+
+    def point_velocity(self, psi: np.ndarray, U: tuple[float, float]) -> np.ndarray:
+        """Velocity (N, 2) at the points of the stream U plus ∇×ψẑ, ψ given on the patch's nodes
+        (the delta weights sum to one, so the stream passes through unchanged)."""
+        vel = self.V @ psi.ravel()
+        return np.stack([vel[: self.n] + U[0], vel[self.n :] + U[1]], axis=1)
+
+    def vorticity_source(self, F: np.ndarray) -> np.ndarray:
+        """Curl of the regularized point forces F (N, 2) on the patch's nodes: Vᵀ F/h²."""
+        return (self.Vt @ np.concatenate([F[:, 0], F[:, 1]])).reshape(self.sub.nx, self.sub.ny)
 
     def _point_velocity(self, which: int, w: np.ndarray) -> np.ndarray:
         """V (K_which ∗ w) for node vorticities w of shape (…, patch nodes)."""
@@ -198,7 +224,11 @@ class SchurSolver:
 class MovingSchurSolver:
     """Schur solves for a body that moves through the grid: exact dense factors at a reference
     pose, used as the preconditioner of conjugate gradients on the current pose's S_τ (SPD).
-    The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations."""
+    The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations.
+
+    CG starts from the last solution of the same stage corrected for the change of its right-hand
+    side, x₀ = x_prev + M⁻¹(b − b_prev): its residual is (M − S)M⁻¹(b − b_prev) + (S_prev − S)x_prev,
+    one step's pose change instead of the drift since the reference."""
 
     def __init__(self, grid: Grid, kernels: list[np.ndarray], rtol: float = 1e-7,
                  max_iter_before_rebuild: int = 10, delta: DeltaKind = DeltaKind.ROMA3) -> None:
@@ -210,6 +240,7 @@ class MovingSchurSolver:
         self._kcache: dict = {}
         self.builds = 0
         self.iterations: list[int] = []
+        self._last: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # which → (b, x) of its last solve
 
     def set_pose(self, points: np.ndarray) -> None:
         self.current = PatchOperator(self.grid, points, self.kernels, self._kcache, self.delta)
@@ -225,21 +256,27 @@ class MovingSchurSolver:
         self.builds += 1
 
     def solve(self, which: int, rhs: np.ndarray) -> np.ndarray:
-        if self.current_is_reference:
-            return self.reference.solve(which, rhs)
         n = len(rhs)
         b = np.concatenate([rhs[:, 0], rhs[:, 1]])
-        x, iters = self._pcg(which, b)
-        self.iterations.append(iters)
-        if iters > self.max_iter:  # the body has moved far from the reference: refactor
-            self._rebuild()
+        if self.current_is_reference:
+            x = self._precondition(which, b)
+        else:
+            x, iters = self._pcg(which, b)
+            self.iterations.append(iters)
+            if iters > self.max_iter:  # the body has moved far from the reference: refactor
+                self._rebuild()
+        self._last[which] = (b, x)
         return np.stack([x[:n], x[n:]], axis=1)
 
     def _precondition(self, which: int, r: np.ndarray) -> np.ndarray:
         return sla.cho_solve(self.reference.factors[which], r, check_finite=False)
 
     def _pcg(self, which: int, b: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray, int]:
-        x = self._precondition(which, b)
+        if which in self._last:
+            b_prev, x_prev = self._last[which]
+            x = x_prev + self._precondition(which, b - b_prev)
+        else:
+            x = self._precondition(which, b)
         r = b - self.current.apply(which, x)
         bnorm = np.linalg.norm(b)
         if bnorm == 0:

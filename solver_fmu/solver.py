@@ -231,13 +231,11 @@ class Solver:
         pts, vel, kin = self.body_state(t)
         schur = self._schur_at(kin[0], pts)
         patch = schur.current
-        i0, j0 = patch.origin
-        sub = patch.sub
-        u, v = sub.velocity(psi_z[i0 : i0 + sub.nx, j0 : j0 + sub.ny], (self.U[0], self.U[1]))
-        slip = vel - patch.cp.interpolate(u, v)
+        (i0, j0), sub = patch.origin, patch.sub
+        slip = vel - patch.point_velocity(psi_z[i0 : i0 + sub.nx, j0 : j0 + sub.ny], (self.U[0], self.U[1]))
         # schur index: kernels ordered (Δt/3, 2Δt/3, 0) ↔ which = 1, 2, 0
         F = schur.solve({1: 0, 2: 1, 0: 2}[which], slip / coeff)
-        return F, Compact(i0, j0, patch.cp.vorticity_source(F))
+        return F, Compact(i0, j0, patch.vorticity_source(F))
 
     # -- marching ---------------------------------------------------------------------------
     def step(self) -> None:

@@ -123,3 +123,20 @@ def test_fused_advection_equals_minus_the_curl_of_the_lamb_vector():
         ref = -grid.curl(*grid.lamb(omega, u, v))
         out = grid.advection(omega, psi, U)
         assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
+
+
+def test_point_velocity_matrix_is_interpolated_velocity_and_its_transpose_the_force_curl(patch_case):
+    grid, points, _, _ = patch_case
+    op = PatchOperator(grid, points, patch_case[2], {})
+    (i0, j0), sub = op.origin, op.sub
+    full = Coupling.at(grid, points)
+    rng = np.random.default_rng(8)
+    psi = rng.standard_normal((grid.nx, grid.ny))
+    ref = full.interpolate(*grid.velocity(psi, (1.0, 0.5)))
+    out = op.point_velocity(psi[i0 : i0 + sub.nx, j0 : j0 + sub.ny], (1.0, 0.5))
+    assert np.abs(out - ref).max() < 1e-12 * np.abs(ref).max()
+    F = rng.standard_normal((len(points), 2))
+    ref_w = full.vorticity_source(F)
+    w = np.zeros_like(ref_w)
+    w[i0 : i0 + sub.nx, j0 : j0 + sub.ny] = op.vorticity_source(F)
+    assert np.abs(w - ref_w).max() < 1e-12 * np.abs(ref_w).max()

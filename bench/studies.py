@@ -52,7 +52,7 @@ def peak_gust_speed(sigma: float, dy: float, y0: float = 0.0, t0: float = 0.3, t
 
 
 def shedding_cylinder(dx: float, x_max: float, y_half: float, t_final: float,
-                      delta: str = "roma3") -> SolverConfig:
+                      delta: str = DeltaKind.SMOOTH3.value) -> SolverConfig:
     """The slow tier's Re = 100 cylinder: offset by Δx/4 and kicked by a weak, wide transverse impulse."""
     return SolverConfig(
         body=BodyConfig(kind="circle", size=1.0, center=(0.0, dx / 4), delta=delta),
@@ -62,7 +62,8 @@ def shedding_cylinder(dx: float, x_max: float, y_half: float, t_final: float,
     )
 
 
-def cylinder_windows(dx: float, x_max: float, y_half: float, t_final: float, delta: str = "roma3") -> dict:
+def cylinder_windows(dx: float, x_max: float, y_half: float, t_final: float,
+                     delta: str = DeltaKind.SMOOTH3.value) -> dict:
     cfg = shedding_cylinder(dx, x_max, y_half, t_final, delta)
     s = Solver(cfg)
     t, cl, cd = _record(s, t_final)
@@ -98,7 +99,7 @@ def _record(s: Solver, t_end: float) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def cylinder_sequenced(dx: float, x_max: float, y_half: float, t_coarse: float, t_fine: float,
-                       delta: str = "roma3", window: float = 10.0) -> dict:
+                       delta: str = DeltaKind.SMOOTH3.value, window: float = 10.0) -> dict:
     from scipy.ndimage import map_coordinates
 
     fine_cfg = shedding_cylinder(dx, x_max, y_half, t_fine, delta).replace(gust=None)  # the kick is long over
@@ -207,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         q.add_argument("--x-max", type=float, default=x_max)
         q.add_argument("--y-half", type=float, default=y_half)
         if delta:
-            q.add_argument("--delta", choices=[d.value for d in DeltaKind], default=DeltaKind.ROMA3.value)
+            q.add_argument("--delta", choices=[d.value for d in DeltaKind], default=DeltaKind.SMOOTH3.value)
         return q
 
     case("cylinder", 0.04, 12.0, 2.0).add_argument("--t-final", type=float, default=100.0)

@@ -40,7 +40,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--body-center", type=float, nargs=2)
     b.add_argument("--body-thickness", type=float, help="ellipse axis ratio")
     b.add_argument("--body-spacing", type=float, help="surface-point spacing in Δx (default 1.4)")
-    b.add_argument("--delta", choices=["roma3", "peskin4"], help="regularized delta function (default roma3)")
+    b.add_argument("--delta", choices=["smooth3", "roma3", "peskin4"],
+                   help="regularized delta function (default smooth3)")
     m = p.add_argument_group("motion (angles in degrees)")
     m.add_argument("--motion", choices=["ramp", "fixed", "table"])
     m.add_argument("--alpha0", type=float)

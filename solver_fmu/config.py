@@ -41,8 +41,9 @@ class BodyKind(StrEnum):
 class DeltaKind(StrEnum):
     """Regularized delta function of the immersed-boundary coupling (``solver_fmu.ib``)."""
 
-    ROMA3 = "roma3"  # Roma, Peskin & Berger (1999) 3-point: the default
+    ROMA3 = "roma3"  # Roma, Peskin & Berger (1999) 3-point
     PESKIN4 = "peskin4"  # Peskin (2002) 4-point
+    SMOOTH3 = "smooth3"  # Yang et al. (2009) smoothed 3-point (Roma's convolved with a one-cell box): the default
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class BodyConfig:
     center: tuple[float, float] = (0.0, 0.0)
     thickness: float = 0.12
     spacing_factor: float = 1.4  # surface-point spacing in units of Δx
-    delta: DeltaKind = DeltaKind.ROMA3
+    delta: DeltaKind = DeltaKind.SMOOTH3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kind", BodyKind(self.kind))

@@ -50,10 +50,32 @@ def peskin4_delta(r: np.ndarray) -> np.ndarray:
     return out
 
 
+def smooth3_delta(r: np.ndarray) -> np.ndarray:
+    """Yang, Zhang, Li & Wang (2009) smoothed 3-point delta function (unit spacing): the Roma
+    kernel convolved with a one-cell top hat, ∫_{r−½}^{r+½} φ_Roma. The convolution keeps the
+    zeroth and first moments and adds a continuous second derivative, which damps the spurious
+    force oscillations of bodies moving through the grid; support |r| < 2."""
+    r = np.abs(r)
+    out = np.zeros_like(r)
+    s3 = np.sqrt(3.0)
+    inner = r <= 1.0
+    outer = (r > 1.0) & (r < 2.0)
+    x = r[inner]
+    out[inner] = (17 / 48 + s3 * np.pi / 108 + x / 4 - x**2 / 4
+                  + (1 - 2 * x) / 16 * np.sqrt(np.maximum(-12 * x**2 + 12 * x + 1, 0.0))
+                  - s3 / 12 * np.arcsin(s3 / 2 * (2 * x - 1)))
+    x = r[outer]
+    out[outer] = (55 / 48 - s3 * np.pi / 108 - 13 * x / 12 + x**2 / 4
+                  + (2 * x - 3) / 48 * np.sqrt(np.maximum(-12 * x**2 + 36 * x - 23, 0.0))
+                  + s3 / 36 * np.arcsin(s3 / 2 * (2 * x - 3)))
+    return out
+
+
 #: Regularized delta functions by name; each has support inside |r| < 2 (a 4-node window).
 DELTA_FUNCTIONS: dict[DeltaKind, Callable[[np.ndarray], np.ndarray]] = {
     DeltaKind.PESKIN4: peskin4_delta,
     DeltaKind.ROMA3: roma3_delta,
+    DeltaKind.SMOOTH3: smooth3_delta,
 }
 
 
@@ -80,14 +102,14 @@ def _stencil(points: np.ndarray, fx0: float, fy0: float, h: float, shape: tuple[
 
 
 def interpolation_matrix(points: np.ndarray, fx0: float, fy0: float, h: float, shape: tuple[int, int],
-                         delta: DeltaKind = DeltaKind.ROMA3) -> sp.csr_matrix:
+                         delta: DeltaKind = DeltaKind.SMOOTH3) -> sp.csr_matrix:
     """Sparse E: face values (flattened, C order, of a face array of ``shape`` whose entry
     (i, j) sits at (fx0 + i h, fy0 + j h)) → values at ``points`` (N, 2)."""
     rows, ci, cj, w = _stencil(points, fx0, fy0, h, shape, delta)
     return sp.csr_matrix((w, (rows, ci * shape[1] + cj)), shape=(len(points), shape[0] * shape[1]))
 
 
-def point_velocity_matrix(grid: Grid, points: np.ndarray, delta: DeltaKind = DeltaKind.ROMA3) -> sp.csr_matrix:
+def point_velocity_matrix(grid: Grid, points: np.ndarray, delta: DeltaKind = DeltaKind.SMOOTH3) -> sp.csr_matrix:
     """Sparse V = E D: node ψ (flattened) → [u at the points; v at the points] (no stream), with
     u = (ψ[i, j+1] − ψ[i, j])/h on u faces and v = (ψ[i, j] − ψ[i+1, j])/h on v faces (the
     composition of :meth:`Grid.velocity` and the two interpolation matrices, in one pass). Its
@@ -112,7 +134,7 @@ class Coupling:
     EvT: sp.csr_matrix
 
     @classmethod
-    def at(cls, grid: Grid, points: np.ndarray, delta: DeltaKind = DeltaKind.ROMA3) -> Coupling:
+    def at(cls, grid: Grid, points: np.ndarray, delta: DeltaKind = DeltaKind.SMOOTH3) -> Coupling:
         h = grid.h
         Eu = interpolation_matrix(points, grid.x0, grid.y0 + 0.5 * h, h, (grid.nx, grid.ny - 1), delta)
         Ev = interpolation_matrix(points, grid.x0 + 0.5 * h, grid.y0, h, (grid.nx - 1, grid.ny), delta)
@@ -152,7 +174,7 @@ class PatchOperator:
     one small FFT pair per application, and the dense S_τ by the same steps on all 2N unit forces."""
 
     def __init__(self, grid: Grid, points: np.ndarray, kernels: list[np.ndarray], cache: dict,
-                 delta: DeltaKind = DeltaKind.ROMA3) -> None:
+                 delta: DeltaKind = DeltaKind.SMOOTH3) -> None:
         i0, i1, j0, j1 = patch_bounds(grid, points)
         self.origin = (i0, j0)  # node (i0, j0) of the grid is node (0, 0) of the patch
         self.sub = sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
@@ -231,7 +253,7 @@ class MovingSchurSolver:
     one step's pose change instead of the drift since the reference."""
 
     def __init__(self, grid: Grid, kernels: list[np.ndarray], rtol: float = 1e-7,
-                 max_iter_before_rebuild: int = 10, delta: DeltaKind = DeltaKind.ROMA3) -> None:
+                 max_iter_before_rebuild: int = 10, delta: DeltaKind = DeltaKind.SMOOTH3) -> None:
         self.grid, self.kernels, self.rtol, self.delta = grid, kernels, rtol, delta
         self.max_iter = max_iter_before_rebuild
         self.reference: SchurSolver | None = None

@@ -158,7 +158,7 @@ class Solver:
         self.step_index = 0
         self.max_cfl = 0.0  # largest (|u| + |v|)Δt/Δx seen by check_health
         self._pose_alpha: float | None = None
-        self._delta = cfg.body.delta if cfg.body is not None else DeltaKind.ROMA3
+        self._delta = cfg.body.delta if cfg.body is not None else DeltaKind.SMOOTH3
         self._schur = MovingSchurSolver(g, self._schur_kernels, delta=self._delta)
         self._compact = None
         if self.body is not None:

@@ -1,5 +1,6 @@
 """The regularized delta functions of the immersed-boundary coupling satisfy their defining
-moment conditions for every offset of a point from the grid (Peskin 2002; Roma et al. 1999)."""
+moment conditions for every offset of a point from the grid (Peskin 2002; Roma et al. 1999;
+Yang et al. 2009)."""
 
 import numpy as np
 import pytest
@@ -38,6 +39,25 @@ def test_roma3_constant_square_sum_and_support():
         _, w = _weights(DeltaKind.ROMA3, f)
         assert (w**2).sum() == pytest.approx(0.5, abs=1e-14)
     assert np.all(DELTA_FUNCTIONS[DeltaKind.ROMA3](np.array([1.5, 1.9])) == 0.0)
+
+
+def test_smooth3_is_roma3_averaged_over_one_cell_and_twice_differentiable():
+    from scipy.integrate import quad
+
+    roma = DELTA_FUNCTIONS[DeltaKind.ROMA3]
+    smooth = DELTA_FUNCTIONS[DeltaKind.SMOOTH3]
+    for r in (0.0, 0.2, 0.5, 0.75, 1.0, 1.3, 1.7, 1.95):
+        ref = quad(lambda x: roma(np.array([x]))[0], r - 0.5, r + 0.5, points=[-1.5, -0.5, 0.5, 1.5],
+                   epsabs=1e-14)[0]
+        assert smooth(np.array([r]))[0] == pytest.approx(ref, abs=1e-13)
+    # φ'' = φ_Roma(r + ½) − φ_Roma(r − ½) is continuous: no jump of the second difference quotient
+    # at the break points 1 and 2 (Roma's own φ' jumps at 1.5)
+    eps = 1e-4
+    for r0 in (1.0, 2.0 - 2 * eps):
+        r = r0 + eps * np.arange(-2, 3)
+        d2 = np.diff(smooth(r), 2) / eps**2
+        assert abs(d2[0] - d2[-1]) < 1e-2
+    assert smooth(np.array([2.0, 2.5]))[0] == 0.0
 
 
 @pytest.mark.parametrize("kind", list(DeltaKind))

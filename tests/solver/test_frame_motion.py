@@ -134,3 +134,31 @@ def test_external_input_out_of_range_is_refused():
         s.set_alpha_target(0.1, 0.5)  # 5 rad per unit time > bound 1
     with pytest.raises(ConfigError, match="alpha input"):
         s.set_alpha_target(0.1, float("nan"))
+
+
+def force_jitter(dx: float, delta: str) -> tuple[float, float]:
+    """(rms of the forcing C_L about a cubic trend, mean C_L) over the constant-rate part of a
+    fast ramp (K = 1.25, t 0.25–0.45): the true lift is smooth there, so the residual is the
+    spurious force oscillation of points crossing grid lines."""
+    cfg = SolverConfig(dx=dx, start="rest", body=BodyConfig(delta=delta),
+                       motion=MotionConfig(K=1.25, t_ramp=0.1, delta_alpha=1.0),
+                       domain=(-1.0, 2.5, -1.5, 1.2), crop=(-0.5, 2.0, -0.6, 0.6))
+    s = _run(cfg, 0.25)
+    t, cl = [], []
+    while s.t < 0.45:
+        s.step()
+        t.append(s.t)
+        cl.append(s.coefficients()[0])
+    t, cl = np.array(t), np.array(cl)
+    return float(np.sqrt(np.mean((cl - np.polyval(np.polyfit(t, cl, 3), t)) ** 2))), float(cl.mean())
+
+
+def test_moving_body_force_oscillation_is_damped_by_the_smoothed_kernel_and_falls_under_refinement():
+    # measured: Roma 1.29 / smooth3 0.56 at Δx = 0.04 (mean C_L ≈ 7.5), smooth3 0.25 at Δx = 0.02
+    roma, _ = force_jitter(0.04, "roma3")
+    coarse, mean_cl = force_jitter(0.04, "smooth3")
+    fine, _ = force_jitter(0.02, "smooth3")
+    print(f"C_L jitter: roma3 {roma:.3f}, smooth3 {coarse:.3f} (Δx 0.04), {fine:.3f} (Δx 0.02); mean C_L {mean_cl:.2f}")
+    assert coarse < 0.6 * roma
+    assert coarse < 0.1 * mean_cl
+    assert fine < 0.6 * coarse

@@ -90,9 +90,9 @@ def test_cylinder_strouhal_and_mean_drag(shedding):
     assert cd_mean == pytest.approx(1.34, abs=0.03)
 
 
-@pytest.mark.xfail(reason="small-domain artifact: saturated C_L amplitude 0.379 (t = 60…80, Δx = 0.02, vorticity "
-                          "domain (−2, 12) × (−2, 2); 0.385 with a narrower kick) against 0.33 ± 0.02; the same "
-                          "grid in (−2, 30) × (−6, 6) gives 0.339 (test_free_space_cylinder_*)", strict=False)
+@pytest.mark.xfail(reason="small-domain artifact: saturated C_L amplitude 0.380 (t = 60…80, Δx = 0.02, vorticity "
+                          "domain (−2, 12) × (−2, 2); Roma kernel 0.379) against 0.33 ± 0.02; the same grid in "
+                          "(−2, 30) × (−6, 6) gives 0.347 (test_free_space_cylinder_*)", strict=False)
 def test_cylinder_lift_amplitude(shedding):
     _, cl_amp, _ = shedding
     assert cl_amp == pytest.approx(0.33, abs=0.02)
@@ -102,7 +102,8 @@ def test_cylinder_lift_amplitude(shedding):
 def free_space_shedding():
     # The big domain is too costly to start from rest at Δx = 0.02 (≈ 80 min): shedding is
     # established at Δx = 0.04 (t = 50), then the vorticity is interpolated to Δx = 0.02 and run for
-    # 20 units; the statistics use the last 10 (amplitude 0.335 over the first 10, 0.339 over the last).
+    # 20 units; the statistics use the last 10 (smoothed kernel: St 0.1637, C_L amplitude 0.347,
+    # C_D 1.320; Roma kernel: 0.1639, 0.339, 1.299).
     out = cylinder_sequenced(0.02, 30.0, 6.0, t_coarse=50.0, t_fine=20.0)
     w = out["windows"][-1]
     print(f"cylinder Re=100, domain (−2, 30) × (−6, 6), Δx = 0.02, fine t {w['t']}: St = {w['strouhal']:.4f}, "
@@ -116,9 +117,6 @@ def test_free_space_cylinder_strouhal_and_lift_amplitude(free_space_shedding):
     assert w["cl_amplitude"] == pytest.approx(0.33, abs=0.02)
 
 
-@pytest.mark.xfail(reason="goal missed: mean C_D 1.299 in the big domain at Δx = 0.02, below 1.34 ± 0.03 (Qu et al. "
-                          "2013: 1.318); the drag falls under refinement (small domain: 1.356, 1.320, 1.274 at "
-                          "Δx = 0.04, 0.02, 0.01)", strict=False)
 def test_free_space_cylinder_mean_drag(free_space_shedding):
     assert free_space_shedding["cd_mean"] == pytest.approx(1.34, abs=0.03)
 
@@ -139,8 +137,9 @@ def test_cylinder_surface_traction_drag_matches_forcing(cylinder):
 
 
 @pytest.mark.xfail(reason="goal missed: during shedding the traction-based C_L differs from the forcing-based one by "
-                          "~0.014 (t = 12) to ~0.04 (t = 45) and 0.016 at t = 80, 3–10 % of the C_L amplitude "
-                          "(drag agrees within 0.3–1.2 %); at Δx = 0.04 the gap is 12 % of C_L, in phase with it. "
+                          "3–10 % of the C_L amplitude (Roma kernel: ~0.014 at t = 12 to ~0.04 at t = 45); the "
+                          "instant checked here, t = 80, happens to fall inside 3 % with the smoothed kernel (0.009; "
+                          "Roma 0.016); at Δx = 0.04 the gap is 12 % of C_L, in phase with it. "
                           "Cause: the truncated vorticity domain (README, control-volume study): in (−2, 30) × (−6, 6) "
                           "the traction C_L amplitude is within 3 % of the forcing one", strict=False)
 def test_cylinder_surface_traction_lift_matches_forcing(cylinder, shedding):
@@ -152,9 +151,10 @@ def test_cylinder_surface_traction_lift_matches_forcing(cylinder, shedding):
 
 
 @pytest.mark.xfail(reason="goal missed: for the thin NACA 0012 the integrated pressure + shear differs "
-                          "from the forcing-based force by 2.7 % and 5.5 % while lift dominates (t = 0.9, 1.2) "
-                          "and by 11.9 % at t = 0.6, where friction dominates (the wall shear falls short of "
-                          "what the forcing implies) at Δx = 0.02; the cylinder's drag agrees within 0.3–1.2 %",
+                          "from the forcing-based force by 2.9 % and 5.9 % while lift dominates (t = 0.9, 1.2) "
+                          "and by 14.0 % at t = 0.6, where friction dominates (the wall shear falls short of "
+                          "what the forcing implies) at Δx = 0.02 (Roma kernel: 2.7, 5.5, 11.9 %); the cylinder's "
+                          "drag agrees within 1 %",
                    strict=False)
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
     from solver_fmu.run import steady_state

@@ -151,10 +151,11 @@ def test_cylinder_surface_traction_lift_matches_forcing(cylinder, shedding):
 
 
 @pytest.mark.xfail(reason="goal missed: for the thin NACA 0012 the integrated pressure + shear differs "
-                          "from the forcing-based force by 2.9 % and 5.9 % while lift dominates (t = 0.9, 1.2) "
-                          "and by 14.0 % at t = 0.6, where friction dominates (the wall shear falls short of "
-                          "what the forcing implies) at Δx = 0.02 (Roma kernel: 2.7, 5.5, 11.9 %); the cylinder's "
-                          "drag agrees within 1 %",
+                          "from the forcing-based force by 14.0 %, 2.9 % and 5.9 % at t = 0.6, 0.9, 1.2, "
+                          "Δx = 0.02 (Roma kernel: 11.9, 2.7, 5.5 %). At t = 0.6, during the gust's passage, the "
+                          "gap is the pressure force's normal component (C_L from pressure + shear −3.96 against "
+                          "−4.55 from the forcing); the shear changes it by < 1 % whichever probes extrapolate "
+                          "it; the cylinder's drag agrees within 1 %",
                    strict=False)
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
     from solver_fmu.run import steady_state

@@ -266,7 +266,6 @@ class MovingSchurSolver:
 
     def set_pose(self, points: np.ndarray) -> None:
         self.current = PatchOperator(self.grid, points, self.kernels, self._kcache, self.delta)
-        self._points = points
         if self.reference is None:
             self._rebuild()
         else:

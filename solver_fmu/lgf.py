@@ -217,8 +217,8 @@ class CompactPoisson:
     ``box`` (i0, i1, j0, j1), for each kernel table K(m, n) of ``tables`` (:func:`kernel_table`).
 
     A circular convolution of length L reproduces the linear one for every target in the grid
-    and source in the box once L ≥ n + (box width) − 1, so the transforms are about a third of
-    the size of :class:`FreeSpacePoisson`'s (2n − 1). Used for the surface-force corrections:
+    and source in the box once L ≥ n + (box width) − 1, so the transforms have about 40 % of
+    the points of :class:`FreeSpacePoisson`'s (2n − 1). Used for the surface-force corrections:
     the body's forcing lives on a small patch."""
 
     def __init__(self, shape: tuple[int, int], box: tuple[int, int, int, int], tables: list[np.ndarray]) -> None:

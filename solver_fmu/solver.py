@@ -31,6 +31,11 @@ from .stepper import Compact, System, if_herk_step
 ADVECTIVE_LIMIT = math.sqrt(3.0)
 
 
+#: Index into the kernel tables, ordered (Δt/3, 2Δt/3, 0), of the stepper's heat step ``which``
+#: (1: Δt/3, 2: 2Δt/3, 0: none).
+KERNEL_OF_STAGE = {1: 0, 2: 1, 0: 2}
+
+
 def amplification(u: float, v: float, a: float, n: int = 64) -> float:
     """Largest von Neumann amplification factor of one IF-HERK step for advection–diffusion with
     frozen velocity (u, v)·Δt/Δx and a = νΔt/Δx²: max over lattice wavenumbers of
@@ -197,7 +202,7 @@ class Solver:
 
     def streamfunction_compact(self, b: Compact, which: int) -> np.ndarray:
         """ψ(H_which b) on the grid (which = 0: ψ(b)), by the compact-source convolution."""
-        return self._compact.solve({1: 0, 2: 1, 0: 2}[which], b.i0, b.j0, b.data)
+        return self._compact.solve(KERNEL_OF_STAGE[which], b.i0, b.j0, b.data)
 
     def velocity(self, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.grid.velocity(psi, (self.U[0], self.U[1]))
@@ -233,8 +238,7 @@ class Solver:
         patch = schur.current
         (i0, j0), sub = patch.origin, patch.sub
         slip = vel - patch.point_velocity(psi_z[i0 : i0 + sub.nx, j0 : j0 + sub.ny], (self.U[0], self.U[1]))
-        # schur index: kernels ordered (Δt/3, 2Δt/3, 0) ↔ which = 1, 2, 0
-        F = schur.solve({1: 0, 2: 1, 0: 2}[which], slip / coeff)
+        F = schur.solve(KERNEL_OF_STAGE[which], slip / coeff)
         return F, Compact(i0, j0, patch.vorticity_source(F))
 
     # -- marching ---------------------------------------------------------------------------

@@ -20,7 +20,7 @@ import scipy.sparse as sp
 
 from .config import DeltaKind
 from .grid import Grid
-from .lgf import circulant_embedding
+from .lgf import RealConvolution, circulant_embedding
 
 
 def roma3_delta(r: np.ndarray) -> np.ndarray:
@@ -113,14 +113,33 @@ def point_velocity_matrix(grid: Grid, points: np.ndarray, delta: DeltaKind = Del
     """Sparse V = E D: node ψ (flattened) → [u at the points; v at the points] (no stream), with
     u = (ψ[i, j+1] − ψ[i, j])/h on u faces and v = (ψ[i, j] − ψ[i+1, j])/h on v faces (the
     composition of :meth:`Grid.velocity` and the two interpolation matrices, in one pass). Its
-    transpose is the curl of the regularized point forces (times h²)."""
-    h, n, ny = grid.h, len(points), grid.ny
-    ru, iu, ju, wu = _stencil(points, grid.x0, grid.y0 + 0.5 * h, h, (grid.nx, grid.ny - 1), delta)
-    rv, iv, jv, wv = _stencil(points, grid.x0 + 0.5 * h, grid.y0, h, (grid.nx - 1, grid.ny), delta)
-    rows = np.concatenate([ru, ru, rv + n, rv + n])
-    cols = np.concatenate([iu * ny + ju + 1, iu * ny + ju, iv * ny + jv, (iv + 1) * ny + jv])
-    vals = np.concatenate([wu, -wu, wv, -wv]) / h
-    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, grid.nx * ny))
+    transpose is the curl of the regularized point forces (times h²).
+
+    Built row by row in CSR form (built for every stage's pose): each row holds its 4 × 4 face
+    window twice (the two ψ nodes of each face), so a column may repeat; products sum repeats."""
+    h, n, nx, ny = grid.h, len(points), grid.nx, grid.ny
+    phi, win = DELTA_FUNCTIONS[delta], np.arange(-1, 3)
+
+    def window(g: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+        i = np.floor(g).astype(int)[:, None] + win
+        w = phi(g[:, None] - i)
+        if np.any((w != 0) & ((i < 0) | (i >= size))):
+            raise ValueError("a surface point is too close to the domain edge for its delta stencil")
+        return i, w
+
+    gx, gy = (points[:, 0] - grid.x0) / h, (points[:, 1] - grid.y0) / h
+    iu, wxu = window(gx, nx)  # u faces (x0 + i h, y0 + (j + ½) h), an (nx, ny − 1) array
+    ju, wyu = window(gy - 0.5, ny - 1)
+    iv, wxv = window(gx - 0.5, nx - 1)  # v faces (x0 + (i + ½) h, y0 + j h), an (nx − 1, ny) array
+    jv, wyv = window(gy, ny)
+    cu = (iu[:, :, None] * ny + ju[:, None, :]).reshape(n, 16)
+    cv = (iv[:, :, None] * ny + jv[:, None, :]).reshape(n, 16)
+    wu = (wxu[:, :, None] * wyu[:, None, :]).reshape(n, 16) / h
+    wv = (wxv[:, :, None] * wyv[:, None, :]).reshape(n, 16) / h
+    cols = np.concatenate([np.hstack([cu + 1, cu]), np.hstack([cv, cv + ny])])
+    vals = np.concatenate([np.hstack([wu, -wu]), np.hstack([wv, -wv])])
+    indptr = np.arange(0, 64 * n + 1, 32)
+    return sp.csr_matrix((vals.ravel(), np.clip(cols, 0, nx * ny - 1).ravel(), indptr), shape=(2 * n, nx * ny))
 
 
 @dataclass
@@ -180,12 +199,16 @@ class PatchOperator:
         self.sub = sub = Grid(grid.x0 + i0 * grid.h, grid.y0 + j0 * grid.h, grid.h, i1 - i0, j1 - j0)
         self.points, self.delta = points, delta
         self.pshape = (sfft.next_fast_len(2 * sub.nx - 1, real=True), sfft.next_fast_len(2 * sub.ny - 1, real=True))
-        key = (sub.nx, sub.ny)
+        key = ("kernels", sub.nx, sub.ny)
         if key not in cache:
             cache[key] = [sfft.rfft2(circulant_embedding(K[: sub.nx, : sub.ny], self.pshape)) for K in kernels]
         self.k_hat = cache[key]
+        key = ("fft", *self.pshape)  # planned transforms, shared by every patch of this padded size
+        if key not in cache:
+            cache[key] = RealConvolution((sub.nx, sub.ny), self.pshape)
+        self._fft = cache[key]
         self.V = point_velocity_matrix(sub, points, delta)  # (2N, patch nodes)
-        self.Vt = (self.V.T / grid.h**2).tocsr()
+        self.Vt = self.V.T * (1.0 / grid.h**2)  # CSC: its products scatter, no conversion
         self.n = len(points)
         self._cp: Coupling | None = None
 
@@ -216,8 +239,11 @@ class PatchOperator:
         return (self.V @ flat.T).T.reshape(*lead, -1)
 
     def apply(self, which: int, x: np.ndarray) -> np.ndarray:
-        """S_which x for stacked forces x = [F_x of all points, F_y of all points]."""
-        return self._point_velocity(which, self.Vt @ x)
+        """S_which x for stacked forces x = [F_x of all points, F_y of all points] (one planned
+        transform pair; :meth:`_point_velocity` is the batched form)."""
+        sub = self.sub
+        self._fft.forward_local(0, 0, (self.Vt @ x).reshape(sub.nx, sub.ny))
+        return self.V @ self._fft.apply(self.k_hat[which], (sub.nx, sub.ny)).ravel()
 
     def dense(self) -> list[np.ndarray]:
         """Every S_τ as a dense symmetric 2N × 2N matrix (columns: responses to unit forces)."""
@@ -230,11 +256,15 @@ class PatchOperator:
 
 
 class SchurSolver:
-    """Cholesky factors of the Schur complements for one body pose."""
+    """Cholesky factors of the Schur complements for one body pose, and the inverses they give
+    (2N × 2N, small: one matrix-vector product is the cheapest preconditioner application)."""
 
     def __init__(self, matrices: list[np.ndarray]) -> None:
         self.factors = [sla.cho_factor(S, lower=False, check_finite=False) for S in matrices]
         self.matrices = matrices
+        eye = np.eye(len(matrices[0]))
+        inverses = [sla.cho_solve(f, eye, check_finite=False) for f in self.factors]
+        self.inverses = [0.5 * (A + A.T) for A in inverses]  # symmetric: CG needs an SPD M⁻¹
 
     def solve(self, which: int, rhs: np.ndarray) -> np.ndarray:
         """Point forces (N, 2) from a point-velocity right-hand side (N, 2)."""
@@ -280,7 +310,7 @@ class MovingSchurSolver:
         n = len(rhs)
         b = np.concatenate([rhs[:, 0], rhs[:, 1]])
         if self.current_is_reference:
-            x = self._precondition(which, b)
+            x = sla.cho_solve(self.reference.factors[which], b, check_finite=False)
         else:
             x, iters = self._pcg(which, b)
             self.iterations.append(iters)
@@ -290,7 +320,7 @@ class MovingSchurSolver:
         return np.stack([x[:n], x[n:]], axis=1)
 
     def _precondition(self, which: int, r: np.ndarray) -> np.ndarray:
-        return sla.cho_solve(self.reference.factors[which], r, check_finite=False)
+        return self.reference.inverses[which] @ r
 
     def _pcg(self, which: int, b: np.ndarray, max_iter: int = 200) -> tuple[np.ndarray, int]:
         if which in self._last:

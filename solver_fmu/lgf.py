@@ -160,9 +160,10 @@ class RealConvolution:
         self._in[self._last] = local
         return self._fwd()
 
-    def apply(self, symbol: np.ndarray) -> np.ndarray:
-        """Cropped inverse transform of ``symbol ×`` the last forward spectrum."""
-        nx, ny = self.shape
+    def apply(self, symbol: np.ndarray, crop: tuple[int, int] | None = None) -> np.ndarray:
+        """Inverse transform of ``symbol ×`` the last forward spectrum, cropped to the first
+        ``crop`` (default: ``shape``) nodes."""
+        nx, ny = crop or self.shape
         np.multiply(self._fwd.output_array, symbol, out=self._spec_in)
         return self._inv()[:nx, :ny].copy()
 

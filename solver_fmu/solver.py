@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.ndimage import correlate1d, map_coordinates
 
-from . import __version__
+from . import __version__, kernels
 from .bodies import PAPER_SENSORS, make_body
 from .config import DeltaKind, MotionKind, SolverConfig
 from .errors import BlowUpError, StateError
@@ -208,7 +208,7 @@ class Solver:
         return self.grid.velocity(psi, (self.U[0], self.U[1]))
 
     def rhs(self, w: np.ndarray, psi: np.ndarray, t: float) -> np.ndarray:
-        r = self.grid.advection(w, psi, (self.U[0], self.U[1]))
+        r = kernels.advection(w, psi, float(self.U[0]), float(self.U[1]), self.grid.h, np.empty_like(w))
         if self.gust is not None:
             self.gust.add_vorticity_source(r, t)
         return r

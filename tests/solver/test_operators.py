@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import correlate1d
 
+from solver_fmu import kernels
 from solver_fmu.bodies import make_body
 from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
 from solver_fmu.grid import Grid
@@ -114,7 +115,7 @@ def test_step_carries_the_streamfunction_of_its_vorticity():
     assert np.abs(s.psi - ref).max() < 1e-12 * np.abs(ref).max()
 
 
-def test_fused_advection_equals_minus_the_curl_of_the_lamb_vector():
+def test_fused_and_compiled_advection_equal_minus_the_curl_of_the_lamb_vector():
     grid = Grid(-1.0, -0.5, 0.05, 37, 23)
     rng = np.random.default_rng(11)
     omega, psi = rng.standard_normal((2, grid.nx, grid.ny))
@@ -123,6 +124,9 @@ def test_fused_advection_equals_minus_the_curl_of_the_lamb_vector():
         ref = -grid.curl(*grid.lamb(omega, u, v))
         out = grid.advection(omega, psi, U)
         assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
+        compiled = kernels.advection(omega, psi, U[0], U[1], grid.h, np.full_like(omega, np.nan))
+        assert np.abs(compiled - ref).max() < 1e-13 * np.abs(ref).max()
+        assert not compiled[[0, -1], :].any() and not compiled[:, [0, -1]].any()
 
 
 def test_point_velocity_matrix_is_interpolated_velocity_and_its_transpose_the_force_curl(patch_case):

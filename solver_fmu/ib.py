@@ -243,7 +243,7 @@ class PatchOperator:
         transform pair; :meth:`_point_velocity` is the batched form)."""
         sub = self.sub
         self._fft.forward_local(0, 0, (self.Vt @ x).reshape(sub.nx, sub.ny))
-        return self.V @ self._fft.apply(self.k_hat[which], (sub.nx, sub.ny)).ravel()
+        return self.V @ self._fft.apply(self.k_hat[which], (slice(0, sub.nx), slice(0, sub.ny))).ravel()
 
     def dense(self) -> list[np.ndarray]:
         """Every S_τ as a dense symmetric 2N × 2N matrix (columns: responses to unit forces)."""

@@ -124,6 +124,50 @@ def fft_workers() -> int:
         return 1
 
 
+def _wisdom_path() -> Path:
+    """FFTW wisdom file of this machine kind (plans are timed on the CPU they run on)."""
+    import platform
+
+    import pyfftw
+
+    model = platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), model)
+    except OSError:
+        pass
+    tag = "".join(c if c.isalnum() else "_" for c in f"{model}_{pyfftw.__version__}")
+    return _cache_dir() / f"fftw_wisdom_{tag}.npz"
+
+
+@functools.lru_cache(maxsize=1)
+def _import_wisdom() -> None:
+    """Load the saved FFTW wisdom once per process: measured plans then cost nothing to make
+    (an unreadable or foreign file is ignored; FFTW re-measures)."""
+    import pyfftw
+
+    try:
+        with np.load(_wisdom_path(), allow_pickle=False) as f:
+            pyfftw.import_wisdom(tuple(f[k].tobytes() for k in ("double", "single", "longdouble")))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+
+
+def _export_wisdom() -> None:
+    """Save the process's FFTW wisdom (atomically: a crash leaves the old file or none)."""
+    import pyfftw
+
+    path = _wisdom_path()
+    wisdom = dict(zip(("double", "single", "longdouble"), pyfftw.export_wisdom(), strict=True))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.npz")
+        np.savez(tmp, **{k: np.frombuffer(v, np.uint8) for k, v in wisdom.items()})
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
 class RealConvolution:
     """Zero-padded real 2D transforms of one padded shape, planned once by FFTW (pyFFTW) on
     aligned work arrays: ``forward`` embeds a field in the padding, ``apply`` returns the
@@ -131,8 +175,12 @@ class RealConvolution:
     process (FFTW keeps the wisdom); each instance owns its buffers."""
 
     def __init__(self, shape: tuple[int, int], pshape: tuple[int, int], workers: int = 1) -> None:
+        import time
+
         import pyfftw
 
+        _import_wisdom()
+        started = time.perf_counter()
         self.shape = shape
         self.pshape = pshape
         self._in = pyfftw.empty_aligned(pshape, dtype=np.float64)
@@ -143,6 +191,8 @@ class RealConvolution:
         self._inv = pyfftw.builders.irfft2(self._spec_in, s=pshape, threads=workers, planner_effort="FFTW_MEASURE",
                                            avoid_copy=True)
         self._in[:] = 0.0  # planning may scribble on the buffers; the padding stays zero from here on
+        if time.perf_counter() - started > 0.02:  # FFTW measured new plans: keep them
+            _export_wisdom()
         self._last: tuple[slice, slice] | None = None
 
     def forward(self, field: np.ndarray) -> np.ndarray:
@@ -160,12 +210,12 @@ class RealConvolution:
         self._in[self._last] = local
         return self._fwd()
 
-    def apply(self, symbol: np.ndarray, crop: tuple[int, int] | None = None) -> np.ndarray:
-        """Inverse transform of ``symbol ×`` the last forward spectrum, cropped to the first
-        ``crop`` (default: ``shape``) nodes."""
-        nx, ny = crop or self.shape
+    def apply(self, symbol: np.ndarray, window: tuple[slice, slice] | None = None) -> np.ndarray:
+        """Inverse transform of ``symbol ×`` the last forward spectrum, cropped to ``window``
+        (default: the first ``shape`` nodes)."""
         np.multiply(self._fwd.output_array, symbol, out=self._spec_in)
-        return self._inv()[:nx, :ny].copy()
+        out = self._inv()
+        return (out[window] if window is not None else out[: self.shape[0], : self.shape[1]]).copy()
 
 
 class FreeSpacePoisson:
@@ -213,6 +263,39 @@ def kernel_table(nx: int, ny: int, h: float, a: float = 0.0) -> np.ndarray:
     return h * h * full[nx + m - 1 : 2 * nx + m - 1, ny + m - 1 : 2 * ny + m - 1]
 
 
+def _offsets(p: int, n: int, last_positive: int) -> np.ndarray:
+    """|offset| held by each index of a circular buffer of length ``p`` whose indices up to
+    ``last_positive`` carry offsets 0, 1, … and the rest the negative ones (clipped to the
+    table: the gap between the two ranges is never used)."""
+    d = np.arange(p)
+    return np.minimum(np.abs(np.where(d <= last_positive, d, d - p)), n - 1)
+
+
+class BoxPoisson:
+    """Free-space ψ = h²(G ∗ ω) of a source on the whole (nx, ny) grid, wanted only at the nodes
+    of a fixed ``box`` (i0, i1, j0, j1): the transpose of :class:`CompactPoisson`'s problem, with
+    transforms of the same size (the target offsets span the box, not the grid). Used for the
+    surface pressure, which is probed next to the body only."""
+
+    def __init__(self, shape: tuple[int, int], box: tuple[int, int, int, int], h: float) -> None:
+        nx, ny = shape
+        i0, i1, j0, j1 = box
+        if not (0 <= i0 < i1 <= nx and 0 <= j0 < j1 <= ny):
+            raise ValueError(f"box {box} is not inside the grid {shape}")
+        self.shape, self.box = shape, box
+        self.pshape = px, py = (_fast_even(nx + i1 - i0 - 1), _fast_even(ny + j1 - j0 - 1))
+        # source s and target t sit at buffer indices s and t; t − s lies in [i0 − (nx − 1), i1 − 1]
+        table = kernel_table(nx, ny, h)
+        self.spectrum = sfft.rfft2(table[np.ix_(_offsets(px, nx, i1 - 1), _offsets(py, ny, j1 - 1))])
+        self._window = (slice(i0, i1), slice(j0, j1))
+        self._fft = RealConvolution(shape, self.pshape, fft_workers())
+
+    def solve(self, omega: np.ndarray) -> np.ndarray:
+        """ψ on the box's nodes, shape (i1 − i0, j1 − j0)."""
+        self._fft.forward(omega)
+        return self._fft.apply(self.spectrum, self._window)
+
+
 class CompactPoisson:
     """Streamfunction on the whole (nx, ny) grid of a source that vanishes outside a fixed
     ``box`` (i0, i1, j0, j1), for each kernel table K(m, n) of ``tables`` (:func:`kernel_table`).
@@ -231,11 +314,7 @@ class CompactPoisson:
         self.pshape = (_fast_even(nx + i1 - i0 - 1), _fast_even(ny + j1 - j0 - 1))
         px, py = self.pshape
         # buffer index = grid index; offset d = target − source lies in [−(i1 − 1), nx − 1 − i0]
-        dx = np.arange(px)
-        dx = np.abs(np.where(dx <= nx - 1 - i0, dx, dx - px))
-        dy = np.arange(py)
-        dy = np.abs(np.where(dy <= ny - 1 - j0, dy, dy - py))
-        dx, dy = np.minimum(dx, nx - 1), np.minimum(dy, ny - 1)  # the gap is never used
+        dx, dy = _offsets(px, nx, nx - 1 - i0), _offsets(py, ny, ny - 1 - j0)
         self.spectra = [sfft.rfft2(t[np.ix_(dx, dy)]) for t in tables]
         self._fft = RealConvolution(shape, self.pshape, fft_workers())
 

@@ -21,7 +21,7 @@ from .errors import BlowUpError, StateError
 from .grid import Grid
 from .gust import Gust
 from .ib import MovingSchurSolver, patch_bounds
-from .lgf import CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table
+from .lgf import BoxPoisson, CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table
 from .motion import Motion, pose, rotation
 from .stepper import Compact, System, if_herk_step
 
@@ -171,6 +171,9 @@ class Solver:
             lo, hi = self.pivot - r_body, self.pivot + r_body
             box = patch_bounds(g, np.array([lo, hi]), margin=6)
             self._compact = CompactPoisson((g.nx, g.ny), box, self._schur_kernels)
+            # the same disc's cells carry the surface-pressure probes (≤ 3Δx outside the surface)
+            self._pressure_box = (box[0], min(box[1], g.nx - 1), box[2], min(box[3], g.ny - 1))
+        self._box_pressure_poisson: BoxPoisson | None = None
         # a pose change below this angle moves no surface point by more than 1e-9 Δx
         self._pose_tol = 1e-9 * g.h / max(r_body, g.h)
         self.omega = np.zeros((g.nx, g.ny)) if initial_vorticity is None else np.array(initial_vorticity, float)
@@ -299,6 +302,25 @@ class Solver:
         g = self.grid
         if self._pressure_poisson is None:
             self._pressure_poisson = FreeSpacePoisson(g.nx - 1, g.ny - 1, g.h)
+        return self._pressure_poisson.solve(-self._pressure_source(velocity))
+
+    def _pressure_near(self, cells: np.ndarray, velocity: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, int, int]:
+        """(P_B − P_B∞ on a block of cells, its first cell's indices) covering the fractional
+        cell indices ``cells`` (…, 2) for bilinear probing: the body's box when they fit in it
+        (:class:`BoxPoisson`), else the whole field."""
+        if self.body is not None:
+            i0, i1, j0, j1 = self._pressure_box
+            ci, cj = cells[..., 0], cells[..., 1]
+            if ci.min() >= i0 and ci.max() <= i1 - 1 and cj.min() >= j0 and cj.max() <= j1 - 1:
+                if self._box_pressure_poisson is None:
+                    g = self.grid
+                    self._box_pressure_poisson = BoxPoisson((g.nx - 1, g.ny - 1), self._pressure_box, g.h)
+                return self._box_pressure_poisson.solve(-self._pressure_source(velocity)), i0, j0
+        return self.pressure_field(velocity), 0, 0
+
+    def _pressure_source(self, velocity: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """∇·(−ω×u + f_IB + F_gust) at cell centres."""
+        g = self.grid
         u, v = velocity if velocity is not None else self.velocity(self.psi)
         qx, qy = g.lamb(self.omega, u, v)
         sx, sy = -qx, -qy
@@ -312,8 +334,7 @@ class Solver:
         if self.gust is not None:
             gx, gy = self.gust.force(self.t)
             sx, sy = sx + gx, sy + gy
-        source = g.divergence(sx, sy)
-        return self._pressure_poisson.solve(-source)
+        return g.divergence(sx, sy)
 
     def surface_pressure(self, fractions: np.ndarray | None = None, distance: float | None = None) -> np.ndarray:
         """Cp at arc-length fractions (default: the sensors), Cp = (2(P_B − P_B∞) + |U∞|² − |u|²)/|U∞|².
@@ -329,13 +350,15 @@ class Solver:
         R = rotation(-self.motion.kinematics(self.t)[0])
         base, normals = (p0 - self.pivot) @ R.T + self.pivot, n0 @ R.T
         u, v = self.velocity(self.psi)
-        P = self.pressure_field((u, v))
+        depths = (distance,) if distance is not None else (2.0 * g.h, 3.0 * g.h)
+        nodes = np.stack([(base + d * normals - (g.x0, g.y0)) / g.h for d in depths])  # fractional node indices
+        P, ci0, cj0 = self._pressure_near(nodes - 0.5, (u, v))
         speed2 = float(self.U @ self.U) or 1.0
 
         def probe(d: float) -> np.ndarray:
             q = base + d * normals
             ix, iy = (q[:, 0] - g.x0) / g.h, (q[:, 1] - g.y0) / g.h
-            pb = map_coordinates(P, (ix - 0.5, iy - 0.5), order=1)
+            pb = map_coordinates(P, (ix - 0.5 - ci0, iy - 0.5 - cj0), order=1)
             uu = map_coordinates(u, (ix, iy - 0.5), order=1)
             vv = map_coordinates(v, (ix - 0.5, iy), order=1)
             return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2

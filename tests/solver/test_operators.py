@@ -14,7 +14,7 @@ from solver_fmu.bodies import make_body
 from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
 from solver_fmu.grid import Grid
 from solver_fmu.ib import Coupling, PatchOperator
-from solver_fmu.lgf import CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table, lgf_table
+from solver_fmu.lgf import BoxPoisson, CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table, lgf_table
 from solver_fmu.motion import pose
 from solver_fmu.solver import Solver
 
@@ -66,6 +66,34 @@ def test_compact_poisson_equals_the_full_solve_anywhere_in_its_box():
         cp.solve(0, 5, 12, local)
     with pytest.raises(ValueError, match="not inside the grid"):
         CompactPoisson((nx, ny), (0, 70, 0, 10), tables)
+
+
+def test_box_poisson_equals_the_full_solve_on_its_box():
+    nx, ny, h = 61, 45, 0.05
+    full = FreeSpacePoisson(nx, ny, h)
+    rng = np.random.default_rng(4)
+    for box in [(12, 40, 12, 30), (0, 9, 30, 45), (50, 61, 0, 7)]:  # middle, and touching the edges
+        bp = BoxPoisson((nx, ny), box, h)
+        for _ in range(2):  # the second solve reuses the planned buffers
+            src = rng.standard_normal((nx, ny))
+            ref = full.solve(src)[box[0] : box[1], box[2] : box[3]]
+            out = bp.solve(src)
+            assert out.shape == ref.shape
+            assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
+    with pytest.raises(ValueError, match="not inside the grid"):
+        BoxPoisson((nx, ny), (0, 70, 0, 10), h)
+
+
+def test_surface_pressure_from_the_body_box_equals_the_full_pressure_field():
+    cfg = SolverConfig(dx=0.04, start="rest", motion=MotionConfig(K=1.0, t_ramp=0.0),
+                       gust=GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, t0=0.05))
+    s = Solver(cfg)
+    s.advance(0.12)
+    near = s.surface_pressure()
+    assert s._box_pressure_poisson is not None  # the sensors' probes fit the body's box
+    s._pressure_box = (0, 1, 0, 1)  # a box no probe fits: the whole field is solved and probed
+    whole = s.surface_pressure()
+    assert np.abs(near - whole).max() < 1e-10 * np.abs(whole).max()
 
 
 @pytest.fixture(scope="module")

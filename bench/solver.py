@@ -79,8 +79,10 @@ def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:
     solver = Solver(cfg, initial_vorticity=omega0)
     solver.force_points = force0
     t2 = time.perf_counter()
+    solver.step()  # the first step also loads the compiled kernels (numba cache)
+    first_step = time.perf_counter() - t2
     poisson, baseline = _poisson_baseline(solver)
-    solver.advance(t_start)  # march to the interesting part (gust, ramp) untimed
+    solver.advance(max(t_start, solver.t))  # march to the interesting part (gust, ramp) untimed
     spent = _instrument(solver)
     n0, w0 = solver.step_index, time.perf_counter()
     solver.advance(t_start + window)
@@ -93,11 +95,12 @@ def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:
         "grid": [solver.grid.nx, solver.grid.ny],
         "precursor_s_(cached_after_first_run)": t1 - t0,
         "setup_s": t2 - t1,
+        "first_step_s_(loads_compiled_kernels)": first_step,
         "window": [t_start, t_start + window],
         "steps_measured": steps,
         "wall_per_step_ms": 1e3 * per_step,
         "wall_per_convective_time_s": per_step / solver.dt,
-        "full_6_unit_case_s_extrapolated": per_step * total_steps_6 + (t2 - t1),
+        "full_6_unit_case_s_extrapolated": per_step * total_steps_6 + (t2 - t1) + first_step,
         "steps_for_6_units": total_steps_6,
         "poisson_solve_ms": 1e3 * poisson,
         "baseline_scipy_fft_convolution_ms": 1e3 * baseline,

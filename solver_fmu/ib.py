@@ -118,20 +118,16 @@ def point_velocity_matrix(grid: Grid, points: np.ndarray, delta: DeltaKind = Del
     Built row by row in CSR form (built for every stage's pose): each row holds its 4 × 4 face
     window twice (the two ψ nodes of each face), so a column may repeat; products sum repeats."""
     h, n, nx, ny = grid.h, len(points), grid.nx, grid.ny
-    phi, win = DELTA_FUNCTIONS[delta], np.arange(-1, 3)
-
-    def window(g: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-        i = np.floor(g).astype(int)[:, None] + win
-        w = phi(g[:, None] - i)
-        if np.any((w != 0) & ((i < 0) | (i >= size))):
-            raise ValueError("a surface point is too close to the domain edge for its delta stencil")
-        return i, w
-
     gx, gy = (points[:, 0] - grid.x0) / h, (points[:, 1] - grid.y0) / h
-    iu, wxu = window(gx, nx)  # u faces (x0 + i h, y0 + (j + ½) h), an (nx, ny − 1) array
-    ju, wyu = window(gy - 0.5, ny - 1)
-    iv, wxv = window(gx - 0.5, nx - 1)  # v faces (x0 + (i + ½) h, y0 + j h), an (nx − 1, ny) array
-    jv, wyv = window(gy, ny)
+    # fractional indices on the u faces (x0 + i h, y0 + (j + ½) h), an (nx, ny − 1) array, and
+    # on the v faces (x0 + (i + ½) h, y0 + j h), an (nx − 1, ny) array: [iu, ju, iv, jv]
+    g = np.stack([gx, gy - 0.5, gx - 0.5, gy])
+    idx = np.floor(g).astype(int)[:, :, None] + np.arange(-1, 3)
+    wts = DELTA_FUNCTIONS[delta](g[:, :, None] - idx)  # one call for the four 4-node windows
+    sizes = np.array([nx, ny - 1, nx - 1, ny])[:, None, None]
+    if np.any((wts != 0) & ((idx < 0) | (idx >= sizes))):
+        raise ValueError("a surface point is too close to the domain edge for its delta stencil")
+    (iu, ju, iv, jv), (wxu, wyu, wxv, wyv) = idx, wts
     cu = (iu[:, :, None] * ny + ju[:, None, :]).reshape(n, 16)
     cv = (iv[:, :, None] * ny + jv[:, None, :]).reshape(n, 16)
     wu = (wxu[:, :, None] * wyu[:, None, :]).reshape(n, 16) / h

@@ -121,14 +121,14 @@ def _disc_masks(s: Solver, centre: np.ndarray, radius: float) -> tuple[np.ndarra
     return (np.hypot(xu - centre[0], yu - centre[1]) < radius, np.hypot(xv - centre[0], yv - centre[1]) < radius)
 
 
-def _disc_momentum(s: Solver, centre: np.ndarray, radius: float) -> np.ndarray:
+def disc_momentum(s: Solver, centre: np.ndarray, radius: float) -> np.ndarray:
     """Momentum of the fluid inside a disc (ρ = 1; the fluid inside the body included)."""
     u, v = s.velocity(s.psi)
     inside_u, inside_v = _disc_masks(s, centre, radius)
     return np.array([u[inside_u].sum(), v[inside_v].sum()]) * s.grid.h**2
 
 
-def _disc_terms(s: Solver, centre: np.ndarray, radius: float, n_rim: int = 400) -> np.ndarray:
+def disc_terms(s: Solver, centre: np.ndarray, radius: float, n_rim: int = 400) -> np.ndarray:
     """−∫ω ẑ×u − ∮P_B n + ν∮ω ẑ×n for a disc that holds the body."""
     from scipy.ndimage import map_coordinates
 
@@ -165,13 +165,13 @@ def control_volume(dx: float, x_max: float, y_half: float, t_from: float = 40.0,
     rows = []
     while s.t < t_to - 1e-9:
         s.advance(s.t + every)
-        before = [_disc_momentum(s, centre, r) for r in radii]
+        before = [disc_momentum(s, centre, r) for r in radii]
         s.step()
-        now = [_disc_terms(s, centre, r) for r in radii]
+        now = [disc_terms(s, centre, r) for r in radii]
         fp, fv = s.traction_force()
         row = [*s.coefficients(), (fp + fv)[1] / 0.5, (fp + fv)[0] / 0.5]
         s.step()
-        after = [_disc_momentum(s, centre, r) for r in radii]
+        after = [disc_momentum(s, centre, r) for r in radii]
         for m0, rest, m1 in zip(before, now, after, strict=True):
             force = -(m1 - m0) / (2 * s.dt) + rest
             row += [2 * force[1], 2 * force[0]]

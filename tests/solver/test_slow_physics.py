@@ -12,7 +12,7 @@
 import numpy as np
 import pytest
 
-from bench.studies import cylinder_sequenced, shedding_cylinder, strouhal
+from bench.studies import cylinder_sequenced, disc_momentum, disc_terms, shedding_cylinder, strouhal
 from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
 from solver_fmu.run import simulate
 from solver_fmu.solver import Solver
@@ -150,18 +150,51 @@ def test_cylinder_surface_traction_lift_matches_forcing(cylinder, shedding):
     assert abs(diff[1]) < 0.03 * cl_amp
 
 
+PITCH_GUST = SolverConfig(motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.5),
+                          gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05))
+
+
+def test_pitching_airfoil_with_gust_disc_momentum_balance_matches_forcing():
+    """The pressure field away from the wall against the forcing: the momentum balance of discs
+    about the pivot that hold the body, F = −d/dt∫u − ∫ω ẑ×u − ∮P_B n + ν∮ω ẑ×n (time derivative
+    by a centred difference over two steps), during the gust's passage and the pitch ramp."""
+    from solver_fmu.run import steady_state
+
+    omega0, force0 = steady_state(PITCH_GUST)
+    s = Solver(PITCH_GUST, initial_vorticity=omega0)
+    s.force_points = force0
+    pivot = np.asarray(PITCH_GUST.motion.pivot)
+    radii = 0.75 + s.grid.h * np.array([4.0, 6.0])  # r_body = 0.75 about the quarter chord
+    errors = []
+    for t in (0.6, 0.9, 1.2):
+        s.advance(t - s.dt)
+        before = [disc_momentum(s, pivot, r) for r in radii]
+        s.step()
+        rest = [disc_terms(s, pivot, r) for r in radii]
+        F = s.body_force()
+        s.step()
+        after = [disc_momentum(s, pivot, r) for r in radii]
+        for m0, m, m1 in zip(before, rest, after, strict=True):
+            errors.append(np.linalg.norm(-(m1 - m0) / (2 * s.dt) + m - F) / np.linalg.norm(F))
+    print("NACA 0012 pitching + gust: disc balance vs forcing relative differences", np.round(errors, 4))
+    assert max(errors) < 0.03
+
+
 @pytest.mark.xfail(reason="goal missed: for the thin NACA 0012 the integrated pressure + shear differs "
                           "from the forcing-based force by 14.0 %, 2.9 % and 5.9 % at t = 0.6, 0.9, 1.2, "
                           "Δx = 0.02 (Roma kernel: 11.9, 2.7, 5.5 %). At t = 0.6, during the gust's passage, the "
                           "gap is the pressure force's normal component (C_L from pressure + shear −3.96 against "
                           "−4.55 from the forcing); the shear changes it by < 1 % whichever probes extrapolate "
-                          "it; the cylinder's drag agrees within 1 %",
-                   strict=False)
+                          "it. The pressure field itself agrees with the forcing: the disc balances of the test "
+                          "above are within 1.7 % at the same instants. What misses is the wall value of P_B, "
+                          "probed at 2Δx and 3Δx (inside the reach of the smeared forcing and of the bilinear "
+                          "stencil) and extrapolated linearly: single probes at 2, 3, 4, 6 Δx give C_L −4.09, "
+                          "−4.21, −4.40, −4.69, and no fixed distance is within 3 % at all three instants. The "
+                          "cylinder's drag agrees within 1 %", strict=False)
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
     from solver_fmu.run import steady_state
 
-    cfg = SolverConfig(motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.5),
-                       gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05))
+    cfg = PITCH_GUST
     omega0, force0 = steady_state(cfg)
     s = Solver(cfg, initial_vorticity=omega0)
     s.force_points = force0

@@ -195,10 +195,14 @@ class RealConvolution:
             _export_wisdom()
         self._last: tuple[slice, slice] | None = None
 
-    def forward(self, field: np.ndarray) -> np.ndarray:
-        """Spectrum of ``field`` zero-padded (a view of an internal buffer: use before the next call)."""
+    def forward(self, field: np.ndarray, drop_ring: bool = False) -> np.ndarray:
+        """Spectrum of ``field`` zero-padded (a view of an internal buffer: use before the next
+        call); ``drop_ring``: of its interior nodes only (the boundary ring taken as zero)."""
         nx, ny = self.shape
         self._in[:nx, :ny] = field
+        if drop_ring:
+            self._in[[0, nx - 1], :ny] = 0.0
+            self._in[:nx, [0, ny - 1]] = 0.0
         return self._fwd()
 
     def forward_local(self, i0: int, j0: int, local: np.ndarray) -> np.ndarray:
@@ -221,22 +225,26 @@ class RealConvolution:
 class FreeSpacePoisson:
     """ψ = −L_h⁻¹ ω in an unbounded domain, for node fields of shape (nx, ny) and spacing h.
 
-    Also exposes the Fourier symbol so that other translation-invariant operators (the exact
-    discrete heat kernel) can be fused with it in one transform.
+    ``interior=True`` takes the source on the interior nodes only (its boundary ring is ignored:
+    the solver's vorticity vanishes there). Offsets then span |d| ≤ n − 2, so the circular
+    convolution needs length 2n − 3 instead of 2n − 1: 600 × 400 instead of 640 × 432 for the
+    paper's 301 × 201 grid, the sizes FFTW is fastest on (≈ 10 % less per transform pair).
     """
 
-    def __init__(self, nx: int, ny: int, h: float) -> None:
+    def __init__(self, nx: int, ny: int, h: float, interior: bool = False) -> None:
         self.shape = (nx, ny)
         self.h = h
+        self.interior = interior
         self.workers = fft_workers()
-        self.pshape = padded_shape(nx, ny)
-        kernel = circulant_embedding(lgf_table(nx, ny), self.pshape)
+        reach = (nx - 1, ny - 1) if interior else (nx, ny)  # largest |offset| + 1 per axis
+        self.pshape = padded_shape(*reach)
+        kernel = circulant_embedding(lgf_table(*reach), self.pshape)
         self.symbol = sfft.rfft2(kernel) * h * h  # ψ̂ = symbol · ω̂
         self._fft = RealConvolution(self.shape, self.pshape, self.workers)
 
     def solve(self, omega: np.ndarray) -> np.ndarray:
         """Streamfunction of vorticity ``omega`` (free-space, ψ(0,0)-normalised LGF)."""
-        self._fft.forward(omega)
+        self._fft.forward(omega, drop_ring=self.interior)
         return self._fft.apply(self.symbol)
 
 

@@ -141,7 +141,7 @@ class Solver:
         self.dt = cfg.dt if cfg.dt is not None else auto_time_step(cfg, r_body)
         self.nu = cfg.nu
         self.U = np.asarray(cfg.freestream, float)
-        self.poisson = FreeSpacePoisson(g.nx, g.ny, g.h)
+        self.poisson = FreeSpacePoisson(g.nx, g.ny, g.h, interior=True)  # ω vanishes on the boundary ring
         self._pressure_poisson: FreeSpacePoisson | None = None
         a1, a2 = self.nu * self.dt / 3 / g.h**2, 2 * self.nu * self.dt / 3 / g.h**2
         self._kernels1d = {1: heat_kernel_1d(a1), 2: heat_kernel_1d(a2)}

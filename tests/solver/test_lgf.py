@@ -62,3 +62,17 @@ def test_free_space_streamfunction_matches_analytic_with_second_order():
     orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert errors[-1] < 2e-4
     assert np.all(orders > 1.8), (errors, orders)
+
+
+def test_interior_source_poisson_equals_the_full_solve_and_ignores_the_ring():
+    """The solver's transform is 2n − 3 long because its vorticity vanishes on the boundary ring."""
+    nx, ny, h = 61, 45, 0.05
+    full, inner = FreeSpacePoisson(nx, ny, h), FreeSpacePoisson(nx, ny, h, interior=True)
+    assert inner.pshape[0] < full.pshape[0] or inner.pshape[1] < full.pshape[1]
+    omega = np.random.default_rng(5).standard_normal((nx, ny))
+    omega[[0, -1], :] = omega[:, [0, -1]] = 0.0
+    ref = full.solve(omega)
+    assert np.abs(inner.solve(omega) - ref).max() < 1e-13 * np.abs(ref).max()
+    ringed = omega.copy()
+    ringed[0, :] = ringed[:, -1] = 7.0  # values on the ring are not part of the source
+    assert np.abs(inner.solve(ringed) - ref).max() < 1e-13 * np.abs(ref).max()

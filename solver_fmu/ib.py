@@ -18,6 +18,7 @@ import scipy.fft as sfft
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from . import kernels
 from .config import DeltaKind
 from .grid import Grid
 from .lgf import RealConvolution, circulant_embedding
@@ -113,10 +114,16 @@ def point_velocity_matrix(grid: Grid, points: np.ndarray, delta: DeltaKind = Del
     """Sparse V = E D: node ψ (flattened) → [u at the points; v at the points] (no stream), with
     u = (ψ[i, j+1] − ψ[i, j])/h on u faces and v = (ψ[i, j] − ψ[i+1, j])/h on v faces (the
     composition of :meth:`Grid.velocity` and the two interpolation matrices, in one pass). Its
-    transpose is the curl of the regularized point forces (times h²).
+    transpose is the curl of the regularized point forces (times h²)."""
+    indptr, cols, vals = point_velocity_csr(grid, points, delta)
+    return sp.csr_matrix((vals, cols, indptr), shape=(2 * len(points), grid.nx * grid.ny))
 
-    Built row by row in CSR form (built for every stage's pose): each row holds its 4 × 4 face
-    window twice (the two ψ nodes of each face), so a column may repeat; products sum repeats."""
+
+def point_velocity_csr(grid: Grid, points: np.ndarray,
+                       delta: DeltaKind = DeltaKind.SMOOTH3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indptr, indices, data) of :func:`point_velocity_matrix`, built row by row (for every
+    stage's pose): each row holds its 4 × 4 face window twice (the two ψ nodes of each face), so
+    a column may repeat; products sum repeats."""
     h, n, nx, ny = grid.h, len(points), grid.nx, grid.ny
     gx, gy = (points[:, 0] - grid.x0) / h, (points[:, 1] - grid.y0) / h
     # fractional indices on the u faces (x0 + i h, y0 + (j + ½) h), an (nx, ny − 1) array, and
@@ -135,7 +142,7 @@ def point_velocity_matrix(grid: Grid, points: np.ndarray, delta: DeltaKind = Del
     cols = np.concatenate([np.hstack([cu + 1, cu]), np.hstack([cv, cv + ny])])
     vals = np.concatenate([np.hstack([wu, -wu]), np.hstack([wv, -wv])])
     indptr = np.arange(0, 64 * n + 1, 32)
-    return sp.csr_matrix((vals.ravel(), np.clip(cols, 0, nx * ny - 1).ravel(), indptr), shape=(2 * n, nx * ny))
+    return indptr, np.clip(cols, 0, nx * ny - 1).ravel(), vals.ravel()
 
 
 @dataclass
@@ -203,10 +210,27 @@ class PatchOperator:
         if key not in cache:
             cache[key] = RealConvolution((sub.nx, sub.ny), self.pshape)
         self._fft = cache[key]
-        self.V = point_velocity_matrix(sub, points, delta)  # (2N, patch nodes)
-        self.Vt = self.V.T * (1.0 / grid.h**2)  # CSC: its products scatter, no conversion
+        self._csr = point_velocity_csr(sub, points, delta)  # V, (2N, patch nodes), applied compiled
+        self._inv_h2 = 1.0 / grid.h**2
         self.n = len(points)
         self._cp: Coupling | None = None
+
+    @property
+    def V(self) -> sp.csr_matrix:
+        """V as a scipy matrix (for the dense build and the tests; the step uses :meth:`_gather`)."""
+        indptr, cols, vals = self._csr
+        return sp.csr_matrix((vals, cols, indptr), shape=(2 * self.n, self.sub.nx * self.sub.ny))
+
+    @property
+    def Vt(self) -> sp.csc_matrix:
+        """Vᵀ/h²: point forces → their curl on the patch's nodes."""
+        return self.V.T * self._inv_h2
+
+    def _gather(self, psi: np.ndarray) -> np.ndarray:
+        return kernels.csr_matvec(*self._csr, psi)
+
+    def _scatter(self, x: np.ndarray) -> np.ndarray:
+        return kernels.csr_rmatvec(*self._csr, x, self.sub.nx * self.sub.ny) * self._inv_h2
 
     @property
     def cp(self) -> Coupling:
@@ -218,35 +242,36 @@ class PatchOperator:
     def point_velocity(self, psi: np.ndarray, U: tuple[float, float]) -> np.ndarray:
         """Velocity (N, 2) at the points of the stream U plus ∇×ψẑ, ψ given on the patch's nodes
         (the delta weights sum to one, so the stream passes through unchanged)."""
-        vel = self.V @ psi.ravel()
+        vel = self._gather(psi.ravel())
         return np.stack([vel[: self.n] + U[0], vel[self.n :] + U[1]], axis=1)
 
     def vorticity_source(self, F: np.ndarray) -> np.ndarray:
         """Curl of the regularized point forces F (N, 2) on the patch's nodes: Vᵀ F/h²."""
-        return (self.Vt @ np.concatenate([F[:, 0], F[:, 1]])).reshape(self.sub.nx, self.sub.ny)
+        return self._scatter(np.concatenate([F[:, 0], F[:, 1]])).reshape(self.sub.nx, self.sub.ny)
 
-    def _point_velocity(self, which: int, w: np.ndarray) -> np.ndarray:
+    def _point_velocity(self, which: int, w: np.ndarray, V: sp.csr_matrix) -> np.ndarray:
         """V (K_which ∗ w) for node vorticities w of shape (…, patch nodes)."""
         sub, lead = self.sub, w.shape[:-1]
         w = w.reshape(*lead, sub.nx, sub.ny)
         spec = sfft.rfft2(w, s=self.pshape, axes=(-2, -1)) * self.k_hat[which]
         psi = sfft.irfft2(spec, s=self.pshape, axes=(-2, -1))[..., : sub.nx, : sub.ny]
         flat = psi.reshape(-1, sub.nx * sub.ny)
-        return (self.V @ flat.T).T.reshape(*lead, -1)
+        return (V @ flat.T).T.reshape(*lead, -1)
 
     def apply(self, which: int, x: np.ndarray) -> np.ndarray:
         """S_which x for stacked forces x = [F_x of all points, F_y of all points] (one planned
         transform pair; :meth:`_point_velocity` is the batched form)."""
         sub = self.sub
-        self._fft.forward_local(0, 0, (self.Vt @ x).reshape(sub.nx, sub.ny))
-        return self.V @ self._fft.apply(self.k_hat[which], (slice(0, sub.nx), slice(0, sub.ny))).ravel()
+        self._fft.forward_local(0, 0, self._scatter(x).reshape(sub.nx, sub.ny))
+        return self._gather(self._fft.apply(self.k_hat[which], (slice(0, sub.nx), slice(0, sub.ny))).ravel())
 
     def dense(self) -> list[np.ndarray]:
         """Every S_τ as a dense symmetric 2N × 2N matrix (columns: responses to unit forces)."""
-        sources = self.Vt.toarray().T  # (2N, patch nodes)
+        V = self.V
+        sources = (V.T * self._inv_h2).toarray().T  # (2N, patch nodes)
         out = []
         for which in range(len(self.k_hat)):
-            S = self._point_velocity(which, sources)
+            S = self._point_velocity(which, sources, V)
             out.append(0.5 * (S + S.T))  # symmetric by construction; remove round-off asymmetry
         return out
 

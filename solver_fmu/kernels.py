@@ -1,7 +1,9 @@
-"""Compiled (numba) loops where a profile showed numpy's chains of whole-array temporaries cost
-most: the advection term of every stage (8× faster than :meth:`Grid.advection`, which stays
-the definition it is tested against in ``tests/solver/test_operators.py``). The separable heat
-step was tried too and left to ``scipy.ndimage.correlate1d``, which is as fast.
+"""Compiled (numba) loops where a profile showed they pay: the advection term of every stage
+(numpy's chain of whole-array temporaries is 8× slower; :meth:`Grid.advection` stays the
+definition it is tested against in ``tests/solver/test_operators.py``) and the CSR products of
+the constraint's conjugate gradients (about 25 per step on a few thousand entries, where a
+scipy.sparse product spends most of its time in Python dispatch). The separable heat step was
+tried too and left to ``scipy.ndimage.correlate1d``, which is as fast.
 
 Compiled once per machine (``cache=True`` keeps the machine code next to this file).
 """
@@ -47,3 +49,28 @@ def advection(omega: np.ndarray, psi: np.ndarray, u_inf: float, v_inf: float, h:
         for j in range(1, ny - 1):
             r[i, j] = ((qy[i, j - 1] - qy[i - 1, j - 1]) + qx[i - 1, j] - qx[i - 1, j - 1]) * scale
     return r
+
+
+@njit(cache=True)
+def csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A x for A in CSR form (repeated column indices add up)."""
+    n = len(indptr) - 1
+    y = np.zeros(n)
+    for i in range(n):
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            acc += data[k] * x[indices[k]]
+        y[i] = acc
+    return y
+
+
+@njit(cache=True)
+def csr_rmatvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray,
+                n_cols: int) -> np.ndarray:
+    """Aᵀ x for A in CSR form with ``n_cols`` columns."""
+    y = np.zeros(n_cols)
+    for i in range(len(indptr) - 1):
+        xi = x[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            y[indices[k]] += data[k] * xi
+    return y

@@ -7,6 +7,7 @@ checked here against the full-grid composition it replaces."""
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from scipy.ndimage import correlate1d
 
 from solver_fmu import kernels
@@ -172,3 +173,14 @@ def test_point_velocity_matrix_is_interpolated_velocity_and_its_transpose_the_fo
     w = np.zeros_like(ref_w)
     w[i0 : i0 + sub.nx, j0 : j0 + sub.ny] = op.vorticity_source(F)
     assert np.abs(w - ref_w).max() < 1e-12 * np.abs(ref_w).max()
+
+
+def test_compiled_csr_products_equal_scipy_with_repeated_columns():
+    rng = np.random.default_rng(12)
+    indptr = np.array([0, 3, 3, 7])  # an empty row, and repeats of column 2 in rows 0 and 2
+    indices = np.array([2, 0, 2, 4, 2, 1, 2])
+    data = rng.standard_normal(7)
+    A = sp.csr_matrix((data, indices, indptr), shape=(3, 5))
+    x, y = rng.standard_normal(5), rng.standard_normal(3)
+    np.testing.assert_allclose(kernels.csr_matvec(indptr, indices, data, x), A @ x, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(kernels.csr_rmatvec(indptr, indices, data, y, 5), A.T @ y, rtol=1e-14, atol=1e-15)

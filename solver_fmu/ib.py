@@ -221,11 +221,6 @@ class PatchOperator:
         indptr, cols, vals = self._csr
         return sp.csr_matrix((vals, cols, indptr), shape=(2 * self.n, self.sub.nx * self.sub.ny))
 
-    @property
-    def Vt(self) -> sp.csc_matrix:
-        """Vᵀ/h²: point forces → their curl on the patch's nodes."""
-        return self.V.T * self._inv_h2
-
     def _gather(self, psi: np.ndarray) -> np.ndarray:
         return kernels.csr_matvec(*self._csr, psi)
 
@@ -268,7 +263,7 @@ class PatchOperator:
     def dense(self) -> list[np.ndarray]:
         """Every S_τ as a dense symmetric 2N × 2N matrix (columns: responses to unit forces)."""
         V = self.V
-        sources = (V.T * self._inv_h2).toarray().T  # (2N, patch nodes)
+        sources = (V.T * self._inv_h2).toarray().T  # (2N, patch nodes): the curls of unit forces
         out = []
         for which in range(len(self.k_hat)):
             S = self._point_velocity(which, sources, V)

@@ -171,8 +171,9 @@ def _export_wisdom() -> None:
 class RealConvolution:
     """Zero-padded real 2D transforms of one padded shape, planned once by FFTW (pyFFTW) on
     aligned work arrays: ``forward`` embeds a field in the padding, ``apply`` returns the
-    (cropped) inverse transform of its spectrum times a symbol. Plans are measured once per shape and
-    process (FFTW keeps the wisdom); each instance owns its buffers."""
+    (cropped) inverse transform of its spectrum times a symbol. Plans are measured once per shape
+    (FFTW keeps the wisdom, saved to the cache for the next process); each instance owns its
+    buffers."""
 
     def __init__(self, shape: tuple[int, int], pshape: tuple[int, int], workers: int = 1) -> None:
         import time

@@ -80,25 +80,29 @@ DELTA_FUNCTIONS: dict[DeltaKind, Callable[[np.ndarray], np.ndarray]] = {
 }
 
 
+def _windows(g: np.ndarray, sizes: np.ndarray, delta: DeltaKind) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, weights), each of shape g.shape + (4,): the 4-node delta window about every
+    fractional index in ``g`` (…, n) along axes of lengths ``sizes`` (broadcast against g's leading
+    axes). A nonzero weight outside its axis is an error."""
+    idx = np.floor(g).astype(int)[..., None] + np.arange(-1, 3)
+    wts = DELTA_FUNCTIONS[delta](g[..., None] - idx)
+    if np.any((wts != 0) & ((idx < 0) | (idx >= sizes))):
+        raise ValueError("a surface point is too close to the domain edge for its delta stencil")
+    return idx, wts
+
+
 def _stencil(points: np.ndarray, fx0: float, fy0: float, h: float, shape: tuple[int, int],
              delta: DeltaKind) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(point, i, j, weight) of every nonzero delta weight of the 4 × 4 face windows of ``points``
     on a face array of ``shape`` whose entry (i, j) sits at (fx0 + i h, fy0 + j h)."""
-    phi = DELTA_FUNCTIONS[delta]
     n = len(points)
-    gx = (points[:, 0] - fx0) / h
-    gy = (points[:, 1] - fy0) / h
-    ix = np.floor(gx).astype(int)[:, None] + np.arange(-1, 3)[None, :]
-    iy = np.floor(gy).astype(int)[:, None] + np.arange(-1, 3)[None, :]
-    wx = phi(gx[:, None] - ix)
-    wy = phi(gy[:, None] - iy)
+    g = np.stack([(points[:, 0] - fx0) / h, (points[:, 1] - fy0) / h])
+    (ix, iy), (wx, wy) = _windows(g, np.array(shape)[:, None, None], delta)
     rows = np.repeat(np.arange(n), 16)
     ci = np.repeat(ix, 4, axis=1).ravel()
     cj = np.tile(iy, (1, 4)).ravel()
     w = (np.repeat(wx, 4, axis=1) * np.tile(wy, (1, 4))).ravel()
     nz = w != 0
-    if np.any(nz & ((ci < 0) | (ci >= shape[0]) | (cj < 0) | (cj >= shape[1]))):
-        raise ValueError("a surface point is too close to the domain edge for its delta stencil")
     return rows[nz], ci[nz], cj[nz], w[nz]
 
 
@@ -128,13 +132,8 @@ def point_velocity_csr(grid: Grid, points: np.ndarray,
     gx, gy = (points[:, 0] - grid.x0) / h, (points[:, 1] - grid.y0) / h
     # fractional indices on the u faces (x0 + i h, y0 + (j + ½) h), an (nx, ny − 1) array, and
     # on the v faces (x0 + (i + ½) h, y0 + j h), an (nx − 1, ny) array: [iu, ju, iv, jv]
-    g = np.stack([gx, gy - 0.5, gx - 0.5, gy])
-    idx = np.floor(g).astype(int)[:, :, None] + np.arange(-1, 3)
-    wts = DELTA_FUNCTIONS[delta](g[:, :, None] - idx)  # one call for the four 4-node windows
-    sizes = np.array([nx, ny - 1, nx - 1, ny])[:, None, None]
-    if np.any((wts != 0) & ((idx < 0) | (idx >= sizes))):
-        raise ValueError("a surface point is too close to the domain edge for its delta stencil")
-    (iu, ju, iv, jv), (wxu, wyu, wxv, wyv) = idx, wts
+    g = np.stack([gx, gy - 0.5, gx - 0.5, gy])  # one delta-function call for the four windows
+    (iu, ju, iv, jv), (wxu, wyu, wxv, wyv) = _windows(g, np.array([nx, ny - 1, nx - 1, ny])[:, None, None], delta)
     cu = (iu[:, :, None] * ny + ju[:, None, :]).reshape(n, 16)
     cv = (iv[:, :, None] * ny + jv[:, None, :]).reshape(n, 16)
     wu = (wxu[:, :, None] * wyu[:, None, :]).reshape(n, 16) / h

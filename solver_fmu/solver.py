@@ -355,17 +355,14 @@ class Solver:
         P, ci0, cj0 = self._pressure_near(nodes - 0.5, (u, v))
         speed2 = float(self.U @ self.U) or 1.0
 
-        def probe(d: float) -> np.ndarray:
-            q = base + d * normals
-            ix, iy = (q[:, 0] - g.x0) / g.h, (q[:, 1] - g.y0) / g.h
+        def probe(ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
             pb = map_coordinates(P, (ix - 0.5 - ci0, iy - 0.5 - cj0), order=1)
             uu = map_coordinates(u, (ix, iy - 0.5), order=1)
             vv = map_coordinates(v, (ix - 0.5, iy), order=1)
             return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2
 
-        if distance is not None:
-            return probe(distance)
-        return 3.0 * probe(2.0 * g.h) - 2.0 * probe(3.0 * g.h)
+        cp = [probe(q[:, 0], q[:, 1]) for q in nodes]
+        return cp[0] if distance is not None else 3.0 * cp[0] - 2.0 * cp[1]
 
     def traction_force(self, n_points: int | None = None,
                        distance: float | None = None) -> tuple[np.ndarray, np.ndarray]:

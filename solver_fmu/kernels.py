@@ -2,8 +2,10 @@
 (numpy's chain of whole-array temporaries is 8× slower; :meth:`Grid.advection` stays the
 definition it is tested against in ``tests/solver/test_operators.py``) and the CSR products of
 the constraint's conjugate gradients (about 25 per step on a few thousand entries, where a
-scipy.sparse product spends most of its time in Python dispatch). The separable heat step was
-tried too and left to ``scipy.ndimage.correlate1d``, which is as fast.
+scipy.sparse product spends most of its time in Python dispatch), and the separable heat step
+(four per step: 0.3 ms against 1.5 ms for two ``scipy.ndimage.correlate1d`` passes, for the
+kernels of up to :data:`HEAT_REACH` nodes a side that every gust case uses; wider kernels stay
+with ``correlate1d``, which is the definition the compiled loop is tested against).
 
 Compiled once per machine (``cache=True`` keeps the machine code next to this file).
 """
@@ -49,6 +51,54 @@ def advection(omega: np.ndarray, psi: np.ndarray, u_inf: float, v_inf: float, h:
         for j in range(1, ny - 1):
             r[i, j] = ((qy[i, j - 1] - qy[i - 1, j - 1]) + qx[i - 1, j] - qx[i - 1, j - 1]) * scale
     return r
+
+
+#: Widest heat kernel (nodes either side of the centre) the compiled loop takes: the kernel is
+#: passed as a tuple, whose length numba compiles in, so the tap loop unrolls and the loop over a
+#: row vectorises; beyond about 8 taps LLVM stops unrolling and the loop is slower than
+#: ``correlate1d``.
+HEAT_REACH = 8
+
+
+@njit(cache=True, boundscheck=False)
+def heat(w: np.ndarray, taps: tuple, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """``out`` = k ⊗ k ∗ w with zero values outside the array (``correlate1d`` twice, mode
+    "constant") for the symmetric kernel k(±d) = ``taps[d]``, d = 0…M; ``tmp`` is work space of
+    w's shape. Pass 1 combines whole rows (axis 0), pass 2 slides along each row."""
+    nx, ny = w.shape
+    m = len(taps) - 1
+    c0 = taps[0]
+    for i in range(nx):
+        if i >= m and i + m < nx:
+            for j in range(ny):
+                s = c0 * w[i, j]
+                for d in range(1, m + 1):
+                    s += taps[d] * (w[i - d, j] + w[i + d, j])
+                tmp[i, j] = s
+        else:  # rows within the kernel's reach of an edge: the missing neighbours are zero
+            for j in range(ny):
+                tmp[i, j] = c0 * w[i, j]
+            for d in range(1, m + 1):
+                c = taps[d]
+                a, b = i - d, i + d
+                if a >= 0 and b < nx:
+                    for j in range(ny):
+                        tmp[i, j] += c * (w[a, j] + w[b, j])
+                elif a >= 0:
+                    for j in range(ny):
+                        tmp[i, j] += c * w[a, j]
+                elif b < nx:
+                    for j in range(ny):
+                        tmp[i, j] += c * w[b, j]
+    row = np.zeros(ny + 2 * m)  # one row of pass 1 between m zeros either side
+    for i in range(nx):
+        row[m : m + ny] = tmp[i]
+        for j in range(ny):
+            s = c0 * row[m + j]
+            for d in range(1, m + 1):
+                s += taps[d] * (row[m + j - d] + row[m + j + d])
+            out[i, j] = s
+    return out
 
 
 @njit(cache=True)

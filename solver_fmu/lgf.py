@@ -173,9 +173,16 @@ class RealConvolution:
     aligned work arrays: ``forward`` embeds a field in the padding, ``apply`` returns the
     (cropped) inverse transform of its spectrum times a symbol. Plans are measured once per shape
     (FFTW keeps the wisdom, saved to the cache for the next process); each instance owns its
-    buffers."""
+    buffers.
 
-    def __init__(self, shape: tuple[int, int], pshape: tuple[int, int], workers: int = 1) -> None:
+    The transforms are pruned: the padding's zero rows are never transformed along axis 1, nor
+    are the rows nobody reads. The forward pass transforms along axis 1 only the ``rows`` that
+    can hold a source (default: the field's), then along axis 0; the inverse along axis 0, then
+    along axis 1 only the ``out_rows`` that ``apply`` may return (default: the field's). For the
+    solver's 301 × 201 grid in 600 × 400 that is about half of each axis-1 pass."""
+
+    def __init__(self, shape: tuple[int, int], pshape: tuple[int, int], workers: int = 1,
+                 rows: tuple[int, int] | None = None, out_rows: tuple[int, int] | None = None) -> None:
         import time
 
         import pyfftw
@@ -183,44 +190,74 @@ class RealConvolution:
         _import_wisdom()
         started = time.perf_counter()
         self.shape = shape
-        self.pshape = pshape
-        self._in = pyfftw.empty_aligned(pshape, dtype=np.float64)
-        self._fwd = pyfftw.builders.rfft2(self._in, threads=workers, planner_effort="FFTW_MEASURE",
-                                          avoid_copy=True)
-        spec = self._fwd.output_array
-        self._spec_in = pyfftw.empty_aligned(spec.shape, dtype=np.complex128)
-        self._inv = pyfftw.builders.irfft2(self._spec_in, s=pshape, threads=workers, planner_effort="FFTW_MEASURE",
-                                           avoid_copy=True)
-        self._in[:] = 0.0  # planning may scribble on the buffers; the padding stays zero from here on
+        self.pshape = px, py = pshape
+        self.rows = r0, r1 = rows if rows is not None else (0, shape[0])
+        self.out_rows = o0, o1 = out_rows if out_rows is not None else (0, shape[0])
+        if not (0 <= r0 < r1 <= px and 0 <= o0 < o1 <= px and shape[1] <= py):
+            raise ValueError(f"rows {self.rows} / out_rows {self.out_rows} / shape {shape} do not fit {pshape}")
+        qy = py // 2 + 1
+        # forward plans must keep their inputs (the zero padding is written once)
+        keep = dict(threads=workers, flags=("FFTW_MEASURE",))
+        scratch = dict(threads=workers, flags=("FFTW_MEASURE", "FFTW_DESTROY_INPUT"))
+        self._in = pyfftw.empty_aligned((r1 - r0, py), dtype=np.float64)  # the source rows
+        self._spec0 = pyfftw.zeros_aligned((px, qy), dtype=np.complex128)  # rows outside ``rows`` stay zero
+        self._spec = pyfftw.empty_aligned((px, qy), dtype=np.complex128)
+        self._out = pyfftw.empty_aligned((o1 - o0, py), dtype=np.float64)
+        self._fwd_rows = pyfftw.FFTW(self._in, self._spec0[r0:r1], axes=(1,), **keep)
+        self._fwd_cols = pyfftw.FFTW(self._spec0, self._spec, axes=(0,), **keep)
+        self._inv_cols = pyfftw.FFTW(self._spec, self._spec, axes=(0,), direction="FFTW_BACKWARD", **scratch)
+        self._inv_rows = pyfftw.FFTW(self._spec[o0:o1], self._out, axes=(1,), direction="FFTW_BACKWARD", **scratch)
+        # planning may scribble on the buffers; the padding stays zero from here on
+        self._in[:] = 0.0
+        self._spec0[:] = 0.0
         if time.perf_counter() - started > 0.02:  # FFTW measured new plans: keep them
             _export_wisdom()
         self._last: tuple[slice, slice] | None = None
+
+    def _transform(self) -> np.ndarray:
+        self._fwd_rows()
+        self._fwd_cols()
+        return self._spec
 
     def forward(self, field: np.ndarray, drop_ring: bool = False) -> np.ndarray:
         """Spectrum of ``field`` zero-padded (a view of an internal buffer: use before the next
         call); ``drop_ring``: of its interior nodes only (the boundary ring taken as zero)."""
         nx, ny = self.shape
-        self._in[:nx, :ny] = field
+        r0, r1 = self.rows
+        a, b = max(r0, 0), min(r1, nx)
+        if (a, b) != (0, nx) and (np.any(field[:a]) or np.any(field[b:])):
+            raise ValueError(f"field has sources outside the transformed rows {self.rows}")
+        self._in[a - r0 : b - r0, :ny] = field[a:b]
         if drop_ring:
-            self._in[[0, nx - 1], :ny] = 0.0
-            self._in[:nx, [0, ny - 1]] = 0.0
-        return self._fwd()
+            self._in[[0 - r0, nx - 1 - r0], :ny] = 0.0
+            self._in[:, [0, ny - 1]] = 0.0
+        return self._transform()
 
     def forward_local(self, i0: int, j0: int, local: np.ndarray) -> np.ndarray:
-        """Spectrum of a field that is zero except for ``local`` at nodes (i0…, j0…); only the
-        previous local block is cleared (use instead of :meth:`forward`, not mixed with it)."""
+        """Spectrum of a field that is zero except for ``local`` at nodes (i0…, j0…), inside the
+        transformed rows; only the previous local block is cleared (use instead of
+        :meth:`forward`, not mixed with it)."""
+        r0, r1 = self.rows
+        if i0 < r0 or i0 + local.shape[0] > r1:
+            raise ValueError(f"local rows {i0}…{i0 + local.shape[0] - 1} leave the transformed rows {self.rows}")
         if self._last is not None:
             self._in[self._last] = 0.0
-        self._last = (slice(i0, i0 + local.shape[0]), slice(j0, j0 + local.shape[1]))
+        self._last = (slice(i0 - r0, i0 - r0 + local.shape[0]), slice(j0, j0 + local.shape[1]))
         self._in[self._last] = local
-        return self._fwd()
+        return self._transform()
 
     def apply(self, symbol: np.ndarray, window: tuple[slice, slice] | None = None) -> np.ndarray:
         """Inverse transform of ``symbol ×`` the last forward spectrum, cropped to ``window``
-        (default: the first ``shape`` nodes)."""
-        np.multiply(self._fwd.output_array, symbol, out=self._spec_in)
-        out = self._inv()
-        return (out[window] if window is not None else out[: self.shape[0], : self.shape[1]]).copy()
+        (default: the first ``shape`` nodes), whose rows must lie in ``out_rows``."""
+        o0, o1 = self.out_rows
+        rows, cols = window if window is not None else (slice(0, self.shape[0]), slice(0, self.shape[1]))
+        if rows.start < o0 or rows.stop > o1:
+            raise ValueError(f"window rows {rows.start}…{rows.stop - 1} leave the inverse-transformed rows "
+                             f"{self.out_rows}")
+        np.multiply(self._spec, symbol, out=self._spec)
+        self._inv_cols()
+        self._inv_rows()
+        return self._out[rows.start - o0 : rows.stop - o0, cols].copy()
 
 
 class FreeSpacePoisson:
@@ -297,7 +334,7 @@ class BoxPoisson:
         table = kernel_table(nx, ny, h)
         self.spectrum = sfft.rfft2(table[np.ix_(_offsets(px, nx, i1 - 1), _offsets(py, ny, j1 - 1))])
         self._window = (slice(i0, i1), slice(j0, j1))
-        self._fft = RealConvolution(shape, self.pshape, fft_workers())
+        self._fft = RealConvolution(shape, self.pshape, fft_workers(), out_rows=(i0, i1))
 
     def solve(self, omega: np.ndarray) -> np.ndarray:
         """ψ on the box's nodes, shape (i1 − i0, j1 − j0)."""
@@ -325,7 +362,7 @@ class CompactPoisson:
         # buffer index = grid index; offset d = target − source lies in [−(i1 − 1), nx − 1 − i0]
         dx, dy = _offsets(px, nx, nx - 1 - i0), _offsets(py, ny, ny - 1 - j0)
         self.spectra = [sfft.rfft2(t[np.ix_(dx, dy)]) for t in tables]
-        self._fft = RealConvolution(shape, self.pshape, fft_workers())
+        self._fft = RealConvolution(shape, self.pshape, fft_workers(), rows=(i0, i1))
 
     def solve(self, which: int, i0: int, j0: int, local: np.ndarray) -> np.ndarray:
         """K_which ∗ s on the grid, for s = ``local`` at nodes (i0…, j0…) (inside the box)."""

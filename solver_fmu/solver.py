@@ -145,6 +145,9 @@ class Solver:
         self._pressure_poisson: FreeSpacePoisson | None = None
         a1, a2 = self.nu * self.dt / 3 / g.h**2, 2 * self.nu * self.dt / 3 / g.h**2
         self._kernels1d = {1: heat_kernel_1d(a1), 2: heat_kernel_1d(a2)}
+        # the compiled heat loop's kernel halves (None: wider than it takes, correlate1d instead)
+        self._heat_taps = {which: tuple(float(v) for v in k[len(k) // 2 :]) if len(k) // 2 <= kernels.HEAT_REACH
+                           else None for which, k in self._kernels1d.items()}
         # K_τ = h² G ∗ h_τ tables (τ = Δt/3, 2Δt/3, 0): the Schur complements and the
         # streamfunction of the surface forcing
         self._schur_kernels = [kernel_table(g.nx, g.ny, g.h, a) for a in (a1, a2, 0.0)]
@@ -190,18 +193,21 @@ class Solver:
         w[:, 0] = w[:, -1] = 0.0
         return w
 
+    def _heat(self, w: np.ndarray, which: int) -> np.ndarray:
+        """H_which w, the values beyond the array taken as zero."""
+        taps = self._heat_taps[which]
+        if taps is None:
+            k = self._kernels1d[which]
+            return correlate1d(correlate1d(w, k, axis=0, mode="constant"), k, axis=1, mode="constant")
+        return kernels.heat(w, taps, np.empty_like(w), np.empty_like(w))
+
     def heat(self, w: np.ndarray, which: int) -> np.ndarray:
-        k = self._kernels1d[which]
-        out = correlate1d(correlate1d(w, k, axis=0, mode="constant"), k, axis=1, mode="constant")
-        return self.mask(out)
+        return self.mask(self._heat(w, which))
 
     def heat_compact(self, b: Compact, which: int) -> Compact:
         """The heat step of a compact field, on its patch grown by the kernel's reach."""
-        k = self._kernels1d[which]
-        m = len(k) // 2
-        padded = np.pad(b.data, m)
-        out = correlate1d(correlate1d(padded, k, axis=0, mode="constant"), k, axis=1, mode="constant")
-        return Compact(b.i0 - m, b.j0 - m, out)
+        m = len(self._kernels1d[which]) // 2
+        return Compact(b.i0 - m, b.j0 - m, self._heat(np.pad(b.data, m), which))
 
     def streamfunction_compact(self, b: Compact, which: int) -> np.ndarray:
         """ψ(H_which b) on the grid (which = 0: ψ(b)), by the compact-source convolution."""

@@ -18,6 +18,7 @@ from solver_fmu.ib import Coupling, PatchOperator
 from solver_fmu.lgf import BoxPoisson, CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table, lgf_table
 from solver_fmu.motion import pose
 from solver_fmu.solver import Solver
+from solver_fmu.stepper import Compact
 
 
 def _heat(field: np.ndarray, a: float) -> np.ndarray:
@@ -184,3 +185,48 @@ def test_compiled_csr_products_equal_scipy_with_repeated_columns():
     x, y = rng.standard_normal(5), rng.standard_normal(3)
     np.testing.assert_allclose(kernels.csr_matvec(indptr, indices, data, x), A @ x, rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(kernels.csr_rmatvec(indptr, indices, data, y, 5), A.T @ y, rtol=1e-14, atol=1e-15)
+
+
+@pytest.mark.parametrize("a", [0.0163, 0.0326, 0.05])  # 0.05: the widest that fits (8 nodes a side)
+@pytest.mark.parametrize("shape", [(61, 45), (9, 40), (5, 3)])  # rows and columns within the reach of both edges
+def test_compiled_heat_step_equals_two_correlate1d_passes(a, shape):
+    taps = heat_kernel_1d(a)
+    m = len(taps) // 2
+    assert m <= kernels.HEAT_REACH
+    w = np.random.default_rng(13).standard_normal(shape)  # non-zero edges: nothing is masked
+    out = kernels.heat(w, tuple(taps[m:]), np.full(shape, np.nan), np.full(shape, np.nan))
+    ref = _heat(w, a)
+    assert np.abs(out - ref).max() < 4e-16 * np.abs(w).max()
+
+
+def test_solver_heat_uses_the_compiled_loop_where_the_kernel_fits_and_correlate1d_beyond():
+    gusty = Solver(SolverConfig(dx=0.04, gust=GustConfig()))  # the gust's short Δt: narrow kernels
+    fixed = Solver(SolverConfig(dx=0.04, motion=MotionConfig(kind="fixed")))  # Δt 10× longer
+    assert all(t is not None for t in gusty._heat_taps.values())
+    assert fixed._heat_taps[2] is None and len(fixed._kernels1d[2]) // 2 > kernels.HEAT_REACH
+    for s in (gusty, fixed):
+        w = np.random.default_rng(14).standard_normal(s.omega.shape)
+        for which in (1, 2):
+            a = (1 if which == 1 else 2) * s.nu * s.dt / 3 / s.grid.h**2
+            ref = s.mask(_heat(w, a))
+            assert np.abs(s.heat(w, which) - ref).max() < 4e-16 * np.abs(w).max()
+            part = s.heat_compact(Compact(7, 9, w[7:19, 9:20]), which)
+            whole = np.zeros_like(w)
+            part.add_to(whole, 1.0)
+            src = np.zeros_like(w)
+            src[7:19, 9:20] = w[7:19, 9:20]
+            assert np.abs(whole - _heat(src, a)).max() < 4e-16 * np.abs(w).max()
+
+
+def test_pruned_transforms_refuse_sources_and_windows_outside_their_rows():
+    nx, ny, h = 61, 45, 0.05
+    tables = [kernel_table(nx, ny, h)]
+    cp = CompactPoisson((nx, ny), (12, 40, 12, 30), tables)
+    with pytest.raises(ValueError, match="leave the transformed rows"):
+        cp._fft.forward_local(10, 12, np.ones((4, 4)))
+    with pytest.raises(ValueError, match="outside the transformed rows"):
+        cp._fft.forward(np.ones((nx, ny)))
+    bp = BoxPoisson((nx, ny), (20, 30, 5, 25), h)
+    bp.solve(np.ones((nx, ny)))
+    with pytest.raises(ValueError, match="leave the inverse-transformed rows"):
+        bp._fft.apply(bp.spectrum, (slice(0, 30), slice(5, 25)))

@@ -229,7 +229,9 @@ class RealConvolution:
             raise ValueError(f"field has sources outside the transformed rows {self.rows}")
         self._in[a - r0 : b - r0, :ny] = field[a:b]
         if drop_ring:
-            self._in[[0 - r0, nx - 1 - r0], :ny] = 0.0
+            for i in (0, nx - 1):
+                if r0 <= i < r1:
+                    self._in[i - r0, :ny] = 0.0
             self._in[:, [0, ny - 1]] = 0.0
         return self._transform()
 

@@ -31,6 +31,7 @@ class Gust:
         nz = np.argwhere(np.abs(self._source) > 1e-14 * np.abs(self._source).max())
         (self._i0, self._j0), (self._i1, self._j1) = nz.min(axis=0), nz.max(axis=0) + 1
         self._local = self._source[self._i0 : self._i1, self._j0 : self._j1].copy()
+        self._divergence = grid.divergence(self._fu, self._fv)  # ∇·F at the cell centres, t = t₀
 
     def time_factor(self, t: float) -> float:
         s = (t - self.cfg.t0) / self.cfg.sigma_t
@@ -44,3 +45,9 @@ class Gust:
     def force(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         f = self.time_factor(t)
         return f * self._fu, f * self._fv
+
+    def add_force_divergence(self, s: np.ndarray, t: float) -> None:
+        """s += ∇·F(t) at the cell centres (the gust's part of the pressure source)."""
+        f = self.time_factor(t)
+        if f:
+            s += f * self._divergence

@@ -5,7 +5,8 @@ the constraint's conjugate gradients (about 25 per step on a few thousand entrie
 scipy.sparse product spends most of its time in Python dispatch), and the separable heat step
 (four per step: 0.3 ms against 1.5 ms for two ``scipy.ndimage.correlate1d`` passes, for the
 kernels of up to :data:`HEAT_REACH` nodes a side that every gust case uses; wider kernels stay
-with ``correlate1d``, which is the definition the compiled loop is tested against).
+with ``correlate1d``, which is the definition the compiled loop is tested against), and the
+divergence of the Lamb vector that the diagnostics' pressure solve needs at every stored step.
 
 Compiled once per machine (``cache=True`` keeps the machine code next to this file).
 """
@@ -98,6 +99,37 @@ def heat(w: np.ndarray, taps: tuple, out: np.ndarray, tmp: np.ndarray) -> np.nda
             for d in range(1, m + 1):
                 s += taps[d] * (row[m + j - d] + row[m + j + d])
             out[i, j] = s
+    return out
+
+
+@njit(cache=True)
+def lamb_divergence(omega: np.ndarray, u: np.ndarray, v: np.ndarray, h: float, out: np.ndarray) -> np.ndarray:
+    """``out`` = ∇·(−ω ẑ × u) at the cell centres, shape (nx − 1, ny − 1), from ω on the nodes and
+    u, v on their faces: :meth:`Grid.divergence` of minus :meth:`Grid.lamb` (the pressure
+    Poisson source of the diagnostics) in one pass."""
+    nx, ny = omega.shape
+    inv_h = 1.0 / h
+    for i in range(nx - 1):
+        for j in range(ny - 1):
+            # −qx = ω_u v̄ on the u faces (i, j + ½) and (i + 1, j + ½); zero on the edge columns
+            ex0 = 0.0
+            if i >= 1:
+                ex0 = (0.5 * (omega[i, j + 1] + omega[i, j])) * (
+                    0.25 * (v[i - 1, j] + v[i, j] + v[i - 1, j + 1] + v[i, j + 1]))
+            ex1 = 0.0
+            if i + 1 <= nx - 2:
+                ex1 = (0.5 * (omega[i + 1, j + 1] + omega[i + 1, j])) * (
+                    0.25 * (v[i, j] + v[i + 1, j] + v[i, j + 1] + v[i + 1, j + 1]))
+            # −qy = −ω_v ū on the v faces (i + ½, j) and (i + ½, j + 1); zero on the edge rows
+            ey0 = 0.0
+            if j >= 1:
+                ey0 = -(0.5 * (omega[i + 1, j] + omega[i, j])) * (
+                    0.25 * (u[i, j - 1] + u[i + 1, j - 1] + u[i, j] + u[i + 1, j]))
+            ey1 = 0.0
+            if j + 1 <= ny - 2:
+                ey1 = -(0.5 * (omega[i + 1, j + 1] + omega[i, j + 1])) * (
+                    0.25 * (u[i, j] + u[i + 1, j] + u[i, j + 1] + u[i + 1, j + 1]))
+            out[i, j] = (ex1 - ex0 + ey1 - ey0) * inv_h
     return out
 
 

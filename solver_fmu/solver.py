@@ -325,22 +325,26 @@ class Solver:
         return self.pressure_field(velocity), 0, 0
 
     def _pressure_source(self, velocity: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-        """∇·(−ω×u + f_IB + F_gust) at cell centres."""
+        """∇·(−ω×u + f_IB + F_gust) at cell centres: the Lamb vector's part in one compiled pass,
+        the forcing's on the pose's patch, the gust's from its tabulated divergence."""
         g = self.grid
         u, v = velocity if velocity is not None else self.velocity(self.psi)
-        qx, qy = g.lamb(self.omega, u, v)
-        sx, sy = -qx, -qy
+        s = kernels.lamb_divergence(self.omega, u, v, g.h, np.empty((g.nx - 1, g.ny - 1)))
         if self.body is not None:
             pts, _, kin = self.body_state(self.t)
             patch = self._schur_at(kin[0], pts).current  # the forcing lives on the pose's patch
             fu, fv = patch.cp.regularize(self.force_points)
             (i0, j0), sub = patch.origin, patch.sub
-            sx[i0 : i0 + sub.nx, j0 : j0 + sub.ny - 1] += fu
-            sy[i0 : i0 + sub.nx - 1, j0 : j0 + sub.ny] += fv
+            # its faces padded by one: the divergence reaches the cells either side of them
+            pu, pv = np.zeros((sub.nx + 2, sub.ny + 1)), np.zeros((sub.nx + 1, sub.ny + 2))
+            pu[1:-1, 1:-1], pv[1:-1, 1:-1] = fu, fv
+            d = (pu[1:, :] - pu[:-1, :] + pv[:, 1:] - pv[:, :-1]) / g.h  # cells (i0 − 1 …, j0 − 1 …)
+            a0, b0 = max(i0 - 1, 0), max(j0 - 1, 0)
+            a1, b1 = min(i0 - 1 + d.shape[0], g.nx - 1), min(j0 - 1 + d.shape[1], g.ny - 1)
+            s[a0:a1, b0:b1] += d[a0 - i0 + 1 : a1 - i0 + 1, b0 - j0 + 1 : b1 - j0 + 1]
         if self.gust is not None:
-            gx, gy = self.gust.force(self.t)
-            sx, sy = sx + gx, sy + gy
-        return g.divergence(sx, sy)
+            self.gust.add_force_divergence(s, self.t)
+        return s
 
     def surface_pressure(self, fractions: np.ndarray | None = None, distance: float | None = None) -> np.ndarray:
         """Cp at arc-length fractions (default: the sensors), Cp = (2(P_B − P_B∞) + |U∞|² − |u|²)/|U∞|².

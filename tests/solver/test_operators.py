@@ -230,3 +230,29 @@ def test_pruned_transforms_refuse_sources_and_windows_outside_their_rows():
     bp.solve(np.ones((nx, ny)))
     with pytest.raises(ValueError, match="leave the inverse-transformed rows"):
         bp._fft.apply(bp.spectrum, (slice(0, 30), slice(5, 25)))
+
+
+def test_pressure_source_equals_the_divergence_of_lamb_vector_forcing_and_gust():
+    """The compiled Lamb-vector divergence plus the patch forcing's and the gust's parts against
+    Grid.divergence of the face sum −ω×u + f_IB + F_gust, during the gust and the pitch."""
+    cfg = SolverConfig(dx=0.04, motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.1),
+                       gust=GustConfig(Dy=0.5, t0=0.3))
+    s = Solver(cfg)
+    s.advance(0.3)
+    g = s.grid
+    u, v = s.velocity(s.psi)
+    qx, qy = g.lamb(s.omega, u, v)
+    pts, _, kin = s.body_state(s.t)
+    patch = s._schur_at(kin[0], pts).current
+    fu, fv = patch.cp.regularize(s.force_points)
+    (i0, j0), sub = patch.origin, patch.sub
+    sx, sy = -qx, -qy
+    sx[i0 : i0 + sub.nx, j0 : j0 + sub.ny - 1] += fu
+    sy[i0 : i0 + sub.nx - 1, j0 : j0 + sub.ny] += fv
+    gx, gy = s.gust.force(s.t)
+    ref = g.divergence(sx + gx, sy + gy)
+    assert np.abs(fu).max() > 0 and np.abs(gx).max() > 0  # all three parts are present
+    out = s._pressure_source((u, v))
+    assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
+    lamb_only = kernels.lamb_divergence(s.omega, u, v, g.h, np.full((g.nx - 1, g.ny - 1), np.nan))
+    assert np.abs(lamb_only - g.divergence(-qx, -qy)).max() < 1e-13 * np.abs(ref).max()

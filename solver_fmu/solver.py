@@ -338,7 +338,7 @@ class Solver:
             # its faces padded by one: the divergence reaches the cells either side of them
             pu, pv = np.zeros((sub.nx + 2, sub.ny + 1)), np.zeros((sub.nx + 1, sub.ny + 2))
             pu[1:-1, 1:-1], pv[1:-1, 1:-1] = fu, fv
-            d = (pu[1:, :] - pu[:-1, :] + pv[:, 1:] - pv[:, :-1]) / g.h  # cells (i0 − 1 …, j0 − 1 …)
+            d = g.divergence(pu, pv)  # on the cells (i0 − 1 …, j0 − 1 …)
             a0, b0 = max(i0 - 1, 0), max(j0 - 1, 0)
             a1, b1 = min(i0 - 1 + d.shape[0], g.nx - 1), min(j0 - 1 + d.shape[1], g.ny - 1)
             s[a0:a1, b0:b1] += d[a0 - i0 + 1 : a1 - i0 + 1, b0 - j0 + 1 : b1 - j0 + 1]

@@ -190,7 +190,8 @@ def test_pitching_airfoil_with_gust_disc_momentum_balance_matches_forcing():
                           "probed at 2Δx and 3Δx (inside the reach of the smeared forcing and of the bilinear "
                           "stencil) and extrapolated linearly: single probes at 2, 3, 4, 6 Δx give C_L −4.09, "
                           "−4.21, −4.40, −4.69, and no fixed distance is within 3 % at all three instants. The "
-                          "cylinder's drag agrees within 1 %", strict=False)
+                          "cylinder's drag agrees within 1 %. The gap closes under refinement: 5.6, 2.4, "
+                          "3.0 % at Δx = 0.01 (10.8, 7.3, 5.9 % at 0.04)", strict=False)
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
     from solver_fmu.run import steady_state
 

@@ -62,11 +62,13 @@ HEAT_REACH = 8
 
 
 @njit(cache=True, boundscheck=False)
-def heat(w: np.ndarray, taps: tuple, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
-    """``out`` = k ⊗ k ∗ w with zero values outside the array (``correlate1d`` twice, mode
-    "constant") for the symmetric kernel k(±d) = ``taps[d]``, d = 0…M; ``tmp`` is work space of
-    w's shape. Pass 1 combines whole rows (axis 0), pass 2 slides along each row."""
+def heat(w: np.ndarray, taps: tuple) -> np.ndarray:
+    """k ⊗ k ∗ w with zero values outside the array (``correlate1d`` twice, mode "constant") for
+    the symmetric kernel k(±d) = ``taps[d]``, d = 0…M. Pass 1 combines whole rows (axis 0), pass 2
+    slides along each row."""
     nx, ny = w.shape
+    tmp = np.empty((nx, ny))
+    out = np.empty((nx, ny))
     m = len(taps) - 1
     c0 = taps[0]
     for i in range(nx):

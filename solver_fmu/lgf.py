@@ -224,10 +224,10 @@ class RealConvolution:
         call); ``drop_ring``: of its interior nodes only (the boundary ring taken as zero)."""
         nx, ny = self.shape
         r0, r1 = self.rows
-        a, b = max(r0, 0), min(r1, nx)
-        if (a, b) != (0, nx) and (np.any(field[:a]) or np.any(field[b:])):
+        b = min(r1, nx)
+        if (r0, b) != (0, nx) and (np.any(field[:r0]) or np.any(field[b:])):
             raise ValueError(f"field has sources outside the transformed rows {self.rows}")
-        self._in[a - r0 : b - r0, :ny] = field[a:b]
+        self._in[: b - r0, :ny] = field[r0:b]
         if drop_ring:
             for i in (0, nx - 1):
                 if r0 <= i < r1:

@@ -199,7 +199,7 @@ class Solver:
         if taps is None:
             k = self._kernels1d[which]
             return correlate1d(correlate1d(w, k, axis=0, mode="constant"), k, axis=1, mode="constant")
-        return kernels.heat(w, taps, np.empty_like(w), np.empty_like(w))
+        return kernels.heat(w, taps)
 
     def heat(self, w: np.ndarray, which: int) -> np.ndarray:
         return self.mask(self._heat(w, which))

@@ -194,7 +194,7 @@ def test_compiled_heat_step_equals_two_correlate1d_passes(a, shape):
     m = len(taps) // 2
     assert m <= kernels.HEAT_REACH
     w = np.random.default_rng(13).standard_normal(shape)  # non-zero edges: nothing is masked
-    out = kernels.heat(w, tuple(taps[m:]), np.full(shape, np.nan), np.full(shape, np.nan))
+    out = kernels.heat(w, tuple(taps[m:]))
     ref = _heat(w, a)
     assert np.abs(out - ref).max() < 4e-16 * np.abs(w).max()
 

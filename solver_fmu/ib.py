@@ -291,16 +291,31 @@ class SchurSolver:
 class MovingSchurSolver:
     """Schur solves for a body that moves through the grid: exact dense factors at a reference
     pose, used as the preconditioner of conjugate gradients on the current pose's S_τ (SPD).
-    The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations.
+    The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations,
+    or once the iterations it has spent since the last refactoring *beyond the fewest it needed
+    in that time* exceed ``rebuild_cost`` (a refactoring's cost in iterations: ≈ 55 ms against
+    ≈ 0.12 ms). That is the ski-rental rule applied to the part of CG's work a fresh reference
+    can remove, which bounds that cost at twice the best choice of refactoring times: while the
+    body moves, the iterations beyond the floor set by one step's pose change; once a stage sees
+    the pose it saw at its last solve (the body has stopped), the whole solve, since a reference
+    at a resting pose turns every later solve into a direct one. Without it a body that has
+    stopped near, but not at, the reference pose (the end of a ramp) would pay CG for the rest
+    of the run.
 
     CG starts from the last solution of the same stage corrected for the change of its right-hand
     side, x₀ = x_prev + M⁻¹(b − b_prev): its residual is (M − S)M⁻¹(b − b_prev) + (S_prev − S)x_prev,
     one step's pose change instead of the drift since the reference."""
 
     def __init__(self, grid: Grid, kernels: list[np.ndarray], rtol: float = 1e-7,
-                 max_iter_before_rebuild: int = 10, delta: DeltaKind = DeltaKind.SMOOTH3) -> None:
+                 max_iter_before_rebuild: int = 10, rebuild_cost: int = 450,
+                 delta: DeltaKind = DeltaKind.SMOOTH3) -> None:
         self.grid, self.kernels, self.rtol, self.delta = grid, kernels, rtol, delta
         self.max_iter = max_iter_before_rebuild
+        self.rebuild_cost = rebuild_cost
+        self._floor: int | None = None  # fewest iterations of a solve since the last refactoring
+        self._excess = 0  # iterations a fresh reference would have saved since the last refactoring
+        self._pose_id = 0  # counts set_pose calls
+        self._pose_of: dict[int, int] = {}  # which → the pose of its last solve
         self.reference: SchurSolver | None = None
         self.current: PatchOperator | None = None
         self.current_is_reference = False
@@ -311,6 +326,7 @@ class MovingSchurSolver:
 
     def set_pose(self, points: np.ndarray) -> None:
         self.current = PatchOperator(self.grid, points, self.kernels, self._kcache, self.delta)
+        self._pose_id += 1
         if self.reference is None:
             self._rebuild()
         else:
@@ -320,6 +336,7 @@ class MovingSchurSolver:
         self.reference = SchurSolver(self.current.dense())
         self.current_is_reference = True
         self.builds += 1
+        self._floor, self._excess = None, 0
 
     def solve(self, which: int, rhs: np.ndarray) -> np.ndarray:
         n = len(rhs)
@@ -329,9 +346,14 @@ class MovingSchurSolver:
         else:
             x, iters = self._pcg(which, b)
             self.iterations.append(iters)
-            if iters > self.max_iter:  # the body has moved far from the reference: refactor
+            self._floor = iters if self._floor is None else min(self._floor, iters)
+            resting = self._pose_of.get(which) == self._pose_id
+            self._excess += iters + 1 if resting else iters - self._floor
+            # the body has moved far from the reference, or staleness has cost a refactoring
+            if iters > self.max_iter or self._excess > self.rebuild_cost:
                 self._rebuild()
         self._last[which] = (b, x)
+        self._pose_of[which] = self._pose_id
         return np.stack([x[:n], x[n:]], axis=1)
 
     def _precondition(self, which: int, r: np.ndarray) -> np.ndarray:

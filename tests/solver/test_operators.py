@@ -256,3 +256,45 @@ def test_pressure_source_equals_the_divergence_of_lamb_vector_forcing_and_gust()
     assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
     lamb_only = kernels.lamb_divergence(s.omega, u, v, g.h, np.full((g.nx - 1, g.ny - 1), np.nan))
     assert np.abs(lamb_only - g.divergence(-qx, -qy)).max() < 1e-13 * np.abs(ref).max()
+
+
+def test_moving_schur_solver_refactors_once_the_body_rests_off_its_reference(patch_case):
+    """A body that pitches and then stops near, but not at, the reference pose: every solve meets
+    CG's tolerance; at rest the solver spends at most a refactoring's worth of CG work
+    (``rebuild_cost`` operator applications, plus the solve that crosses it) before it refactors
+    at the resting pose, after which the solves are direct. With the rule switched off, CG runs
+    at every solve and its work at rest grows without bound."""
+    from solver_fmu.ib import MovingSchurSolver
+
+    grid, _, tables, _ = patch_case
+    body = make_body(BodyConfig(), grid.h)
+    pivot = np.array([0.25, 0.0])
+    rng = np.random.default_rng(8)
+    moving, resting, cost = 20, 100, 450
+
+    def run(rebuild_cost):
+        schur = MovingSchurSolver(grid, tables, rebuild_cost=rebuild_cost)
+        worst, n_moving = 0.0, 0
+        for k in range(moving + 1 + resting):  # pitch by 0.001 rad a pose, then rest
+            if k <= moving:
+                schur.set_pose(pose(body.points, pivot, 0.3 + 1e-3 * k, 0.0)[0])
+            for which in (0, 1):
+                rhs = rng.standard_normal((body.n, 2))
+                F = schur.solve(which, rhs)
+                b = np.concatenate([rhs[:, 0], rhs[:, 1]])
+                r = schur.current.apply(which, np.concatenate([F[:, 0], F[:, 1]])) - b
+                worst = max(worst, np.linalg.norm(r) / np.linalg.norm(b))
+            if k == moving:
+                n_moving = len(schur.iterations)
+        rest_work = sum(i + 1 for i in schur.iterations[n_moving:])  # CG applications at rest
+        return schur, worst, rest_work
+
+    schur, worst, rest_work = run(cost)
+    assert worst < 2e-7  # CG's tolerance 1e-7, or a direct solve
+    assert schur.current_is_reference  # refactored at the resting pose
+    assert 0 < rest_work <= cost + schur.max_iter + 1
+    lazy, worst_lazy, lazy_work = run(10**9)
+    assert worst_lazy < 2e-7
+    assert not lazy.current_is_reference
+    print(f"CG applications at rest: {rest_work} (builds {schur.builds}) against {lazy_work} without the rule")
+    assert lazy_work > 2 * cost  # what the rule saves, growing with the time at rest

@@ -292,15 +292,15 @@ class MovingSchurSolver:
     """Schur solves for a body that moves through the grid: exact dense factors at a reference
     pose, used as the preconditioner of conjugate gradients on the current pose's S_τ (SPD).
     The reference is refactored when CG needs more than ``max_iter_before_rebuild`` iterations,
-    or once the iterations it has spent since the last refactoring *beyond the fewest it needed
-    in that time* exceed ``rebuild_cost`` (a refactoring's cost in iterations: ≈ 55 ms against
-    ≈ 0.12 ms). That is the ski-rental rule applied to the part of CG's work a fresh reference
-    can remove, which bounds that cost at twice the best choice of refactoring times: while the
-    body moves, the iterations beyond the floor set by one step's pose change; once a stage sees
-    the pose it saw at its last solve (the body has stopped), the whole solve, since a reference
-    at a resting pose turns every later solve into a direct one. Without it a body that has
-    stopped near, but not at, the reference pose (the end of a ramp) would pay CG for the rest
-    of the run.
+    or once the CG work a fresh reference would have saved since the last refactoring exceeds
+    ``rebuild_cost`` (a refactoring's cost in iterations: ≈ 55 ms against ≈ 0.12 ms) — the
+    ski-rental rule, which bounds that cost at twice the best choice of refactoring times. The
+    work counted: while the body moves, a solve's iterations beyond the fewest seen since the
+    refactoring (the floor set by one step's pose change, which no refactoring removes); once a
+    stage meets the pose of its previous solve (the body has stopped), the whole solve, since a
+    reference at a resting pose turns every later solve into a direct one. Without the rule a
+    body that stops near, but not at, the reference pose (the end of a ramp) pays CG for the
+    rest of the run.
 
     CG starts from the last solution of the same stage corrected for the change of its right-hand
     side, x₀ = x_prev + M⁻¹(b − b_prev): its residual is (M − S)M⁻¹(b − b_prev) + (S_prev − S)x_prev,

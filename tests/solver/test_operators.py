@@ -14,7 +14,7 @@ from solver_fmu import kernels
 from solver_fmu.bodies import make_body
 from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
 from solver_fmu.grid import Grid
-from solver_fmu.ib import Coupling, PatchOperator
+from solver_fmu.ib import Coupling, MovingSchurSolver, PatchOperator
 from solver_fmu.lgf import BoxPoisson, CompactPoisson, FreeSpacePoisson, heat_kernel_1d, kernel_table, lgf_table
 from solver_fmu.motion import pose
 from solver_fmu.solver import Solver
@@ -264,8 +264,6 @@ def test_moving_schur_solver_refactors_once_the_body_rests_off_its_reference(pat
     (``rebuild_cost`` operator applications, plus the solve that crosses it) before it refactors
     at the resting pose, after which the solves are direct. With the rule switched off, CG runs
     at every solve and its work at rest grows without bound."""
-    from solver_fmu.ib import MovingSchurSolver
-
     grid, _, tables, _ = patch_case
     body = make_body(BodyConfig(), grid.h)
     pivot = np.array([0.25, 0.0])

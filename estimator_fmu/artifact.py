@@ -74,6 +74,13 @@ class TrainedModel:
         self.Q = np.asarray(self.Q, dtype=np.float64)
         self.xi_eq = np.asarray(self.xi_eq, dtype=np.float64)
 
+    @property
+    def cp_model_error(self) -> np.ndarray | None:
+        """Per-sensor representation-error variance of the pressure head (normalised Cp units;
+        card ``observation_error``, measured on the validation split), or None for older cards."""
+        block = self.card.get("observation_error")
+        return None if block is None else np.asarray(block["cp_variance"], dtype=np.float64)
+
     # what estimator_fmu.fastpath / observations use -------------------------------------------
     @property
     def vorticity(self) -> nn.Sequential:
@@ -220,6 +227,11 @@ def check_card(card: dict, path: object = "<card>") -> None:
     xi = np.asarray(card["initial_latent"].get("mean"), dtype=np.float64)
     if xi.shape != (n,):
         raise ArtifactSchemaError(path, f"initial_latent.mean has shape {xi.shape}", f"({n},)")
+    if "observation_error" in card:  # optional: cards written before 2026-12-15 lack it
+        v = np.asarray(card["observation_error"].get("cp_variance"), dtype=np.float64)
+        if v.shape != (int(arch["n_sensors"]),) or not np.all(np.isfinite(v) & (v >= 0)):
+            raise ArtifactSchemaError(path, f"observation_error.cp_variance {v.tolist()}",
+                                      f"{arch['n_sensors']} finite variances ≥ 0")
 
 
 # ------------------------------------------------------------------------------- save / load

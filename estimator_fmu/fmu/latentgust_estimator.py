@@ -18,7 +18,7 @@ import traceback
 from pathlib import Path
 
 import numpy as np
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
 N_SENSORS = 11
@@ -43,7 +43,7 @@ class LatentGustEstimator(Fmi2Slave):
         self._est = None
         self._p = dict(model_path="", ensemble_size=200, variant="auto", noise_variance_cp=1e-4, inflation=1.0,
                        seed=0, initial_bias=0.01, initial_variance=1e-4, initial_latent="", vorticity_file="",
-                       vorticity_every=1)
+                       vorticity_every=1, model_error=True)
         self._cp_in = np.zeros(N_SENSORS)
         self._o = dict(C_L=(0.0, 0.0), C_D=(0.0, 0.0), alpha=(0.0, 0.0), alpha_dot=(0.0, 0.0),
                        Cp=(np.zeros(N_SENSORS), np.zeros(N_SENSORS)),
@@ -61,6 +61,8 @@ class LatentGustEstimator(Fmi2Slave):
         par("variant", String, "analysis: 'auto' (sEnKF if d <= M else ES-EnKF), 'senkf' or 'es'")
         par("noise_variance_cp", Real, "observation-noise variance of each Cp sensor, in the model's normalised "
             "Cp units ((Cp - mean)/std with the card's constants; physical variance = value * std^2)")
+        par("model_error", Boolean, "add the card's per-sensor representation error of the pressure head "
+            "(observation_error.cp_variance, normalised Cp units) to noise_variance_cp (default true)")
         par("inflation", Real, "multiplicative inflation of the analysis anomalies (1: none)")
         par("seed", Integer, "seed of the filter's random generator (initial ensemble, perturbations)")
         par("initial_bias", Real, "bias added to every component of the initial latent mean (normalised units)")
@@ -175,7 +177,8 @@ class LatentGustEstimator(Fmi2Slave):
         settings = EstimatorSettings(ensemble_size=p["ensemble_size"], variant=p["variant"],
                                      noise_variance_cp=p["noise_variance_cp"], inflation=p["inflation"],
                                      seed=p["seed"], initial_bias=p["initial_bias"],
-                                     initial_variance=p["initial_variance"], initial_latent=init)
+                                     initial_variance=p["initial_variance"], initial_latent=init,
+                                     model_error=bool(p["model_error"]))
         model = load_model(folder)
         if model.n > N_LATENT_MAX:
             raise ConfigError("model latent_dim", model.n, f"≤ {N_LATENT_MAX} (the FMU's latent outputs)")

@@ -30,7 +30,9 @@ LOADS = {"C_L": ("CL", "cl"), "C_D": ("CD", "cd"), "alpha": ("alpha", "alpha"), 
 @dataclass(frozen=True)
 class EstimatorSettings:
     """Filter settings (paper §3.1 defaults). ``noise_variance_cp`` is in normalised Cp units;
-    ``initial_latent`` None: the card's encoded steady state; the initial ensemble is
+    ``model_error`` True adds the card's per-sensor representation error of the pressure head
+    (``observation_error.cp_variance``, same units) to it, so Σ_y = (noise + model error) per
+    sensor; ``initial_latent`` None: the card's encoded steady state; the initial ensemble is
     N(initial_latent + initial_bias, initial_variance I)."""
 
     ensemble_size: int = 200
@@ -41,6 +43,7 @@ class EstimatorSettings:
     initial_bias: float = 0.01
     initial_variance: float = 1e-4
     initial_latent: tuple[float, ...] | None = None
+    model_error: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.ensemble_size, int) and 2 <= self.ensemble_size <= 100000):
@@ -55,6 +58,22 @@ class EstimatorSettings:
             raise ConfigError("initial_bias", self.initial_bias, "a finite number")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ConfigError("seed", self.seed, "an integer ≥ 0")
+        if not isinstance(self.model_error, bool):
+            raise ConfigError("model_error", self.model_error, "True or False")
+
+
+def cp_variances(model, settings: EstimatorSettings) -> np.ndarray:
+    """Σ_y of the pressure sensors (normalised units): the sensor noise, plus the pressure
+    head's representation error from the card when ``settings.model_error``."""
+    d = len(model.sensor_fractions)
+    R = np.full(d, float(settings.noise_variance_cp))
+    if settings.model_error:
+        err = model.cp_model_error
+        if err is None:
+            raise ConfigError("model_error", True, "a model card with an observation_error block (cards "
+                              "trained before 2026-12-15 lack it: retrain, or set model_error false)")
+        R = R + err
+    return R
 
 
 def card_digest(folder: str | Path) -> str:
@@ -73,7 +92,7 @@ class OnlineEstimator:
         if mu.shape != (n,) or not np.all(np.isfinite(mu)):
             raise ConfigError("initial_latent", list(np.atleast_1d(mu)), f"{n} finite numbers (latent_dim)")
         dyn = latent_dynamics(model, Q=model.Q, dtype=np.float64, M_max=M)
-        obs = pressure_observation(model, variance=settings.noise_variance_cp, dtype=np.float64, M_max=M)
+        obs = pressure_observation(model, variance=cp_variances(model, settings), dtype=np.float64, M_max=M)
         self.hmm = HMM(dyn, obs, InitialEnsemble(mu + settings.initial_bias, settings.initial_variance),
                        dt=model.forecast.dt)
         self.enkf = EnKF(variant=VARIANTS[settings.variant], inflation=settings.inflation, dtype=np.float64)

@@ -21,7 +21,9 @@ def _reference(model_path, ys):
 
     model = load_model(model_path)
     dyn = latent_dynamics(model, Q=model.Q, dtype=np.float64, M_max=M)
-    obs = pressure_observation(model, variance=1e-4, dtype=np.float64, M_max=M)
+    # Σ_y = sensor noise + the card's pressure-head error (the FMU's default model_error = true)
+    R = 1e-4 + np.asarray(model.card["observation_error"]["cp_variance"], float)
+    obs = pressure_observation(model, variance=R, dtype=np.float64, M_max=M)
     hmm = HMM(dyn, obs, InitialEnsemble(model.xi_eq + 0.01, 1e-4), dt=model.forecast.dt)
     enkf = EnKF(variant=Variant.AUTO, dtype=np.float64)
     rng = np.random.default_rng(SEED)

@@ -75,6 +75,22 @@ def split_metrics(nets: dict, forecast, data, norm: dict, ids: list[str], kinema
     return out
 
 
+def observation_error(validation: dict, norm: dict) -> dict:
+    """The pressure head's representation error on the validation split, per sensor, in the
+    units the filter's observation noise applies (normalised Cp): mean squared error of
+    Ĉp(E(ω, α, α̇)) against the stored Cp, i.e. (RMSE / normalisation std)². The estimator adds
+    it to the sensor-noise variance (paper §3.1: R "commensurate with the decoder's
+    reconstruction error"; a reduced model's error is far above the paper's 1e−4)."""
+    rmse = np.asarray(validation["cp_rmse"], float)
+    std = np.asarray(norm["cp"]["std"], float)
+    if rmse.shape != std.shape:
+        raise ValueError(f"cp_rmse has {rmse.size} sensors, normalisation {std.size}")
+    return {"cp_variance": ((rmse / std) ** 2).tolist(), "units": "normalised Cp (normalisation.cp)",
+            "split": "validation", "n_cases": int(validation["n_cases"]),
+            "definition": "per sensor: mean over the validation snapshots of (Cp_head(encoder(truth)) - Cp)^2 "
+                          "/ std_cp^2; the estimator adds it to the sensor-noise variance"}
+
+
 def goals(m: dict) -> dict:
     return {
         "epsilon_mean <= 0.10": m["epsilon_mean"] <= GOALS["epsilon_mean"],

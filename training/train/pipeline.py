@@ -25,7 +25,7 @@ from .config import TrainConfig, get_config
 from .data import prepare
 from .errors import TrainConfigError
 from .loop import Log, run_stage
-from .metrics import split_metrics
+from .metrics import observation_error, split_metrics
 from .stages import autoencoder_stage, forecast_stage, latent_paths, process_noise
 
 STAGES = ("autoencoder", "forecast", "noise", "all")
@@ -148,6 +148,7 @@ def make_card(cfg, prep, ae, fc, q_info, metrics, starts, has_eq, t_data, t_q, d
                      "window_start": {k: int(v) for k, v in starts.items()},
                      "equilibrium_term": has_eq, "equilibrium_note": prep.equilibrium_note},
         "process_noise": q_info,
+        "observation_error": observation_error(metrics["validation"], prep.norm),
         "initial_latent": {"source": ("encoded steady undisturbed reference" if has_eq else
                                       "first snapshot of the first training case (no steady reference)")},
         "noise_units": NOISE_UNITS,

@@ -150,11 +150,14 @@ def pressure(loads: nn.Sequential, variance: float = 1e-4) -> Observation:
 
 
 def masked_vorticity(decoder: nn.Sequential, mask: np.ndarray, variance: float = 1e-1,
-                     batch: int = 16, name: str = "vorticity") -> Observation:
-    """h⁽²⁾(ξ) = R_𝓜 ω̂(ξ): decoded vorticity at the True nodes of ``mask`` (row-major)."""
+                     batch: int = 16, name: str = "vorticity",
+                     field_shape: tuple[int, int] = FIELD_SHAPE) -> Observation:
+    """h⁽²⁾(ξ) = R_𝓜 ω̂(ξ): decoded vorticity at the True nodes of ``mask`` (row-major).
+    ``field_shape`` is the decoder's (ny, nx) (a loaded model's ``field_shape``; default the paper's)."""
     mask = np.asarray(mask, dtype=bool)
-    if mask.shape != FIELD_SHAPE:
-        raise ShapeError("mask", mask.shape, f"{FIELD_SHAPE} = (ny, nx)")
+    field_shape = tuple(int(v) for v in field_shape)
+    if mask.shape != field_shape:
+        raise ShapeError("mask", mask.shape, f"{field_shape} = (ny, nx)")
     idx = np.flatnonzero(mask.ravel())
     if idx.size == 0:
         raise ConfigError("mask", "no True node", "at least one measured node")

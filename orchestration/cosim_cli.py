@@ -29,6 +29,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--field-every", type=int, default=5, help="vorticity snapshot every N steps")
     p.add_argument("--order", choices=["gauss-seidel", "jacobi"], default="gauss-seidel")
+    p.add_argument("--slices", choices=["none", "1", "3"], default="none",
+                   help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
+                        "(x = -0.3, 0.5, 1.1); default none")
+    p.add_argument("--slice-noise-variance", type=float, default=1e-1,
+                   help="slice noise variance (normalised vorticity units; default 1e-1)")
     p.add_argument("--out", type=Path, default=Path("results/run"), help="output stem: .mcap, .png, .nc")
     p.set_defaults(func=cmd_cosim)
 
@@ -49,9 +54,14 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     if missing:
         print(f"latentgust cosim: error: FMU(s) {missing} not built: run `make fmus`", file=sys.stderr)
         return 2
-    case = CosimCase(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
-                     noise_variance=args.noise_variance, dropout=args.dropout, ensemble_size=args.ensemble,
-                     filter_seed=args.seed, field_every=args.field_every, order=args.order)
+    try:
+        case = CosimCase(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
+                         noise_variance=args.noise_variance, dropout=args.dropout, ensemble_size=args.ensemble,
+                         filter_seed=args.seed, field_every=args.field_every, order=args.order,
+                         slices=args.slices, slice_noise_variance=args.slice_noise_variance)
+    except CosimError as err:
+        print(f"latentgust cosim: error: {err}", file=sys.stderr)
+        return 2
     out = args.out
     rec = McapRecorder(out.with_suffix(".mcap"))
 
@@ -69,7 +79,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     nc = save_summary(res, out.with_suffix(".nc"))
     e = errors(res)
     tm = res.timings
-    print(f"co-simulated {res.t[-1]:.3f} c/U∞ in {tm['steps']} steps ({tm['per_step_ms']:.0f} ms/step; "
+    obs = "pressure" + (f" + {len(res.slice_x)} slice(s) at x = {list(res.slice_x)}" if res.slice_x else " only")
+    print(f"co-simulated {res.t[-1]:.3f} c/U∞ ({obs}) in {tm['steps']} steps ({tm['per_step_ms']:.0f} ms/step; "
           f"set-up {tm['estimator_init_s'] + tm['solver_init_s']:.1f} s)")
     print(f"C_L RMSE {e['rmse_C_L']:.4f} ({100 * e['rmse_C_L_rel_range']:.1f} % of its range; goal ≤ 5 %), "
           f"C_D RMSE {e['rmse_C_D']:.4f}, α RMSE {e['rmse_alpha_deg']:.2f}° (goal ≤ 2°), "

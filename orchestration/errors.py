@@ -19,6 +19,15 @@ class ModelCardMismatchError(CosimError, ValueError):
         super().__init__("solver FMU does not match the model card: " + "; ".join(mismatches))
 
 
+class SliceMismatchError(CosimError, ValueError):
+    """The vorticity slices the estimator assimilates are not the solver FMU's slices (their x, or
+    the crop column either side reads)."""
+
+    def __init__(self, mismatches: list[str]):
+        self.mismatches = mismatches
+        super().__init__("solver FMU slices do not match the estimator's: " + "; ".join(mismatches))
+
+
 class FMUCallError(CosimError, RuntimeError):
     """An FMI call returned a non-OK status (carries the status and the FMU's log messages)."""
 

@@ -6,6 +6,10 @@ t_k the solver steps t_{k−1} → t_k, its Cp(t_k) go through the sensor model 
 which then steps (forecast t_{k−1} → t_k, analysis with y_k); truth and estimate are recorded
 with the same time stamp. ``order="jacobi"`` hands the estimator the readings of t_{k−1}
 (what a master that steps both units from the previous values does) — for comparisons only.
+
+Vorticity slices (``CosimCase.slices`` or ``run(..., slices=...)``: 'none', 1, 3 or x positions;
+:mod:`.slices`): the solver FMU's ``omega_slice`` outputs go through their own seeded Gaussian sensor
+model into the estimator's ``omega_slice`` inputs, in the same step order as the Cp.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +25,7 @@ import numpy as np
 from .errors import CosimError, ModelCardMismatchError, ModelNotFoundError
 from .fmi import FMU
 from .sensors import SensorModel
+from .slices import check_slices, estimator_parameter, resolve, slice_choice, solver_slice_x, variable_names
 
 N_SENSORS = 11
 CP = [f"Cp[{i}]" for i in range(1, N_SENSORS + 1)]
@@ -36,7 +41,14 @@ class CosimCase:
     ``grid`` None takes Re, Δx, domain and crop from the model card (the master then still
     checks what the solver FMU reports). ``noise_variance`` is the estimator's Σ_y and, with
     ``sensor_noise`` True, the variance of the simulated sensor noise, both in the card's
-    normalised Cp units (physical σ_i = √variance · cp_std_i)."""
+    normalised Cp units (physical σ_i = √variance · cp_std_i).
+
+    ``slices``: the vorticity slices assimilated besides the pressure — 'none'/0, a count (1: x = −0.3,
+    3: x = −0.3, 0.5, 1.1: the first k of the solver FMU's ``slice_x``) or a tuple of x positions
+    (each one of the solver's); normalised to an int or a tuple of floats. ``slice_noise_variance``
+    is the estimator's vorticity Σ_y and (with ``sensor_noise``) the simulated slice noise, in the
+    card's normalised vorticity units (physical σ = √variance · vorticity_scale); the slice noise
+    has its own generator (``slice_sensor_seed``), so the Cp readings do not change with slices."""
 
     name: str = "fig5"
     K: float = 1.125
@@ -63,8 +75,15 @@ class CosimCase:
     substeps: int = 0
     order: str = "gauss-seidel"
     solver_parameters: dict = field(default_factory=dict)
+    slices: int | tuple[float, ...] | str = 0
+    slice_noise_variance: float = 1e-1
+    slice_sensor_seed: int = 2
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "slices", slice_choice(self.slices))
+        v = self.slice_noise_variance
+        if not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
+            raise CosimError(f"slice_noise_variance = {v!r}: expected a positive variance")
         if self.order not in ("gauss-seidel", "jacobi"):
             raise CosimError(f"order = {self.order!r}: expected 'gauss-seidel' or 'jacobi'")
         if not (math.isfinite(self.t_final) and self.t_final > 0):
@@ -87,6 +106,9 @@ class CosimResult:
     card_digest: str
     case: CosimCase
     timings: dict = field(default_factory=dict)
+    slice_x: tuple[float, ...] = ()       # x of the assimilated slices (empty: pressure only)
+    slice_truth: np.ndarray | None = None     # (K+1, k, ny) solver vorticity on the slices
+    slice_readings: np.ndarray | None = None  # (K+1, k, ny) sensor readings; row 0 NaN
 
 
 def check_against_card(solver: FMU, card: dict) -> None:
@@ -114,7 +136,7 @@ def solver_parameters(case: CosimCase, card: dict, h: float, crop_file: str) -> 
     p = {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "motion": case.motion, "K": case.K,
          "gust": True, "gust_Dy": case.Dy, "gust_sigma": case.sigma, "gust_y0": case.y0, "gust_t0": case.t0,
          "start": case.start, "communication_step": h, "substeps": case.substeps, "crop_file": crop_file,
-         "crop_every": case.field_every}
+         "crop_every": case.field_every, "slices_enabled": case.slices not in (0, ())}
     p.update({f"domain[{i + 1}]": float(v) for i, v in enumerate(g["domain"])})
     p.update({f"crop[{i + 1}]": float(v) for i, v in enumerate(g["crop"])})
     p.update(case.solver_parameters)
@@ -122,10 +144,15 @@ def solver_parameters(case: CosimCase, card: dict, h: float, crop_file: str) -> 
 
 
 def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, model_path: str | Path | None = None,
-        recorder=None, workdir: str | Path | None = None, progress=None) -> CosimResult:
+        recorder=None, workdir: str | Path | None = None, progress=None, *, slices=None) -> CosimResult:
     """Co-simulate ``case``; ``model_path`` None uses the model bundled in the estimator FMU.
-    ``recorder`` (optional) gets ``begin(meta)``, ``step(...)`` and ``end()`` calls."""
+    ``recorder`` (optional) gets ``begin(meta)``, ``step(...)`` and ``end()`` calls. ``slices``
+    (not None) replaces ``case.slices``: 'none', 1, 3 or a tuple of slice x (see :class:`CosimCase`)."""
     import tempfile
+
+    if slices is not None:
+        case = replace(case, slices=slices)
+    slice_xs = resolve(case.slices, solver_slice_x(solver_fmu)) if case.slices not in (0, ()) else ()
 
     if model_path is not None and not (Path(model_path) / "card.json").is_file():
         raise ModelNotFoundError(f"model artifact {model_path} not found (a folder with card.json and "
@@ -144,7 +171,8 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
                         "noise_variance_cp": case.noise_variance, "inflation": case.inflation,
                         "seed": case.filter_seed, "initial_bias": case.initial_bias,
                         "initial_variance": case.initial_variance, "vorticity_file": est_file,
-                        "vorticity_every": case.field_every})
+                        "vorticity_every": case.field_every, "slices": estimator_parameter(slice_xs),
+                        "noise_variance_vorticity": case.slice_noise_variance})
         card = json.loads(est.string("card_summary"))
         digest = est.string("card_digest")
         h = float(est.real(["model_dt"])[0])
@@ -153,16 +181,32 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
         solver.initialize(solver_parameters(case, card, h, crop_file))
         t_ready = time.perf_counter()
         check_against_card(solver, card)
+        ny, ks = int(card["crop_ny"]), len(slice_xs)
+        sol_sl, est_sl = variable_names(check_slices(solver, est), ny), variable_names(range(1, ks + 1), ny)
         std = np.sqrt(case.noise_variance) * np.asarray(card["cp_std"]) if case.sensor_noise else 0.0
         sensors = SensorModel(noise_std=tuple(np.broadcast_to(std, (N_SENSORS,))), bias=case.sensor_bias,
                               dropout=case.dropout, seed=case.sensor_seed)
         rng = sensors.generator()
+        sl_std = math.sqrt(case.slice_noise_variance) * card["vorticity_scale"] if case.sensor_noise else 0.0
+        slice_sensors = SensorModel(noise_std=sl_std, n_sensors=max(ks * ny, 1), seed=case.slice_sensor_seed)
+        rng_sl = slice_sensors.generator()
+
+        def read_slices():
+            """(truth, reading) of the slices, flat in ``sol_sl`` order; (None, None) without slices."""
+            if not ks:
+                return None, None
+            truth = solver.real(sol_sl)
+            return truth, slice_sensors.read(truth, rng_sl)
         n_steps = int(round(case.t_final / h))
         if recorder is not None:
             recorder.begin({"case": asdict(case), "card_digest": digest, "card": card, "dt": h})
         rows, fields = _Rows(), _Fields()
+        slice_rows = []
 
-        def sample(k: int, reading: np.ndarray) -> None:
+        def sample(k: int, reading: np.ndarray, sl_truth=None, sl_reading=None) -> None:
+            if ks:
+                slice_rows.append((sl_truth.reshape(ks, ny),
+                                   np.full((ks, ny), np.nan) if sl_reading is None else sl_reading.reshape(ks, ny)))
             truth = dict(zip(LOADS, solver.real(LOADS), strict=True))
             truth["Cp"] = solver.real(CP)
             e = dict(zip(EST + HEALTH, est.real(EST + HEALTH), strict=True))
@@ -176,22 +220,27 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             if recorder is not None:
                 recorder.step(k * h, truth, reading, e, snap)
 
-        sample(0, np.full(N_SENSORS, np.nan))
+        sample(0, np.full(N_SENSORS, np.nan), solver.real(sol_sl) if ks else None)
         # Jacobi: every unit steps from the values of the previous point (the solver's initial
         # outputs for the first step, as libcosim transfers them after initialisation)
-        previous = sensors.read(solver.real(CP), rng) if case.order == "jacobi" else None
+        previous = (sensors.read(solver.real(CP), rng), read_slices()[1]) if case.order == "jacobi" else None
         t_loop = time.perf_counter()
         for k in range(1, n_steps + 1):
             t = (k - 1) * h
             if case.order == "jacobi":
-                est.set(dict(zip(CP, previous, strict=True)))
+                est.set(dict(zip(CP, previous[0], strict=True)))
+                if ks:
+                    est.set(dict(zip(est_sl, previous[1], strict=True)))
             solver.do_step(t, h)
             reading = sensors.read(solver.real(CP), rng)
+            sl_truth, sl_reading = read_slices()
             if case.order == "gauss-seidel":
                 est.set(dict(zip(CP, reading, strict=True)))
+                if ks:
+                    est.set(dict(zip(est_sl, sl_reading, strict=True)))
             est.do_step(t, h)
-            previous = reading
-            sample(k, reading)
+            previous = (reading, sl_reading)
+            sample(k, reading, sl_truth, sl_reading)
             if progress is not None:
                 progress(k, n_steps)
         t_end = time.perf_counter()
@@ -206,7 +255,12 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             tmp.cleanup()
     timings = {"estimator_init_s": t_init - t_wall, "solver_init_s": t_ready - t_init,
                "loop_s": t_end - t_loop, "steps": n_steps, "per_step_ms": 1e3 * (t_end - t_loop) / max(n_steps, 1)}
-    return rows.result(fields, card, digest, case, timings)
+    res = rows.result(fields, card, digest, case, timings)
+    if ks:
+        res.slice_x = slice_xs
+        res.slice_truth = np.array([r[0] for r in slice_rows])
+        res.slice_readings = np.array([r[1] for r in slice_rows])
+    return res
 
 
 class _Rows:

@@ -19,6 +19,10 @@ from .config import GustConfig, MotionConfig, MotionKind, SolverConfig
 GUST_DX, GUST_X0, GUST_SIGMA_T = 2.0, -0.8, 0.1
 #: The paper's snapshot cadence (3 steps of its Δt_s ≈ 0.008).
 PAPER_STORE_INTERVAL = 0.024
+#: x (c, inertial frame) of the paper's vertical vorticity slices (MISSION §3, §5.3): "pressure + 1
+#: slice" observes the first, "pressure + 3 slices" all three; each slice is the crop column nearest
+#: to its x (``estimator_fmu.observations.slice_mask``), all rows. The solver FMU outputs these.
+SLICE_X = (-0.3, 0.5, 1.1)
 
 
 def paper_gust(Dy: float, sigma: float, y0: float, t0: float) -> GustConfig:

@@ -4,7 +4,9 @@ Maps FMI variables onto :class:`estimator_fmu.fmu.session.OnlineEstimator`: para
 :class:`EstimatorSettings` and the model artifact (``model_path``; empty: the artifact bundled
 as ``resources/model``), loaded at fmi2ExitInitializationMode; one ``fmi2DoStep`` = one
 forecast–analysis cycle with the inputs ``Cp[1]``…``Cp[11]`` (physical Cp; NaN: that sensor is
-missing in this cycle). The step must equal the model's forecast Δt (``model_dt``). A named
+missing in this cycle) and, when the ``slices`` parameter names vertical vorticity slices, the
+inputs ``omega_slice[j,i]`` (physical vorticity of slice j at crop row i; NaN: missing). The
+step must equal the model's forecast Δt (``model_dt``). A named
 error (missing model, bad parameter, divergence) is logged with status fmi2Error and the call returns
 fmi2Error (through the build's status shim); nothing raises through pythonfmu (see the solver
 adapter's docstring for why).
@@ -23,6 +25,8 @@ from pythonfmu.enums import Fmi2Status
 
 N_SENSORS = 11
 N_LATENT_MAX = 16  # latent outputs declared (the model description is fixed at build time)
+N_SLICES_MAX = 3  # slice inputs declared: the paper's three slices (solver_fmu.cases.SLICE_X)
+N_SLICE_ROWS = 120  # rows per slice declared: the paper crop's 120 y nodes (rows beyond crop_ny ignored)
 PAR, CALC, INP, OUT = (Fmi2Causality.parameter, Fmi2Causality.calculatedParameter, Fmi2Causality.input,
                        Fmi2Causality.output)
 INSTANTIATED, INITIALISING, STEPPING, TERMINATED, FAILED = ("instantiated", "initialisation mode",
@@ -43,13 +47,15 @@ class LatentGustEstimator(Fmi2Slave):
         self._est = None
         self._p = dict(model_path="", ensemble_size=200, variant="auto", noise_variance_cp=1e-4, inflation=1.0,
                        seed=0, initial_bias=0.01, initial_variance=1e-4, initial_latent="", vorticity_file="",
-                       vorticity_every=1)
+                       vorticity_every=1, slices="none", noise_variance_vorticity=1e-1)
         self._cp_in = np.zeros(N_SENSORS)
+        self._slice_in = np.full((N_SLICES_MAX, N_SLICE_ROWS), np.nan)
         self._o = dict(C_L=(0.0, 0.0), C_D=(0.0, 0.0), alpha=(0.0, 0.0), alpha_dot=(0.0, 0.0),
                        Cp=(np.zeros(N_SENSORS), np.zeros(N_SENSORS)),
                        xi=(np.zeros(N_LATENT_MAX), np.zeros(N_LATENT_MAX)), spread=0.0)
         self._health = dict(innovation_rms=0.0, n_assimilated=0, cycle=0)
-        self._card = dict(latent_dim=0, model_dt=0.0, card_digest="", card_summary="")
+        self._card = dict(latent_dim=0, model_dt=0.0, card_digest="", card_summary="", n_slices=0,
+                          slice_x=np.full(N_SLICES_MAX, np.nan), slice_node_x=np.full(N_SLICES_MAX, np.nan))
 
         def par(name, cls, desc, unit="1"):
             self._reg(cls(name, causality=PAR, variability=Fmi2Variability.fixed, description=desc,
@@ -70,11 +76,24 @@ class LatentGustEstimator(Fmi2Slave):
         par("vorticity_file", String, "file the decoded mean vorticity (.npy float32 (ny, nx), physical) is "
             "written to, atomically; empty: not written")
         par("vorticity_every", Integer, "write the decoded vorticity every N cycles")
+        par("slices", String, f"vertical vorticity slices assimilated besides the pressure: 'none' (or empty), or a "
+            f"JSON list of up to {N_SLICES_MAX} x positions in c, e.g. '[-0.3]' or '[-0.3, 0.5, 1.1]' (the paper's); "
+            "slice j reads the inputs omega_slice[j,*] and is the crop column nearest to its x")
+        par("noise_variance_vorticity", Real, "observation-noise variance of each slice node, in the model's "
+            "normalised vorticity units (omega / the card's vorticity scale; physical variance = value * scale^2)")
         for i in range(N_SENSORS):
             self._reg(Real(f"Cp[{i + 1}]", causality=INP, start=0.0,
                            getter=lambda i=i: self._cp_in[i], setter=lambda v, i=i: self._set_cp(i, v),
                            description=f"measured pressure coefficient at sensor {i + 1} (paper numbering); "
                                        "NaN: missing in this cycle"), "1")
+        for j in range(N_SLICES_MAX):
+            for i in range(N_SLICE_ROWS):
+                self._reg(Real(f"omega_slice[{j + 1},{i + 1}]", causality=INP, start=np.nan,
+                               getter=lambda j=j, i=i: self._slice_in[j, i],
+                               setter=lambda v, j=j, i=i: self._set_slice(j, i, v),
+                               description=f"measured vorticity on slice {j + 1} (x = slice_x[{j + 1}]) at crop row "
+                                           f"{i + 1} (y = crop y_min + {i} dx); NaN: missing; ignored beyond "
+                                           "n_slices or crop_ny"), "U_inf/c")
 
         def out(name, unit, desc, get, cls=Real):
             self._reg(cls(name, causality=OUT, variability=Fmi2Variability.discrete, initial=Fmi2Initial.exact,
@@ -94,7 +113,8 @@ class LatentGustEstimator(Fmi2Slave):
             "assimilated sensors (NaN if none)", lambda: self._health["innovation_rms"])
         out("spread", "1", "health: RMS ensemble standard deviation of the latent state",
             lambda: self._o["spread"])
-        out("n_assimilated", "1", "health: sensors assimilated in the last cycle",
+        out("n_assimilated", "1", "health: observation components assimilated in the last cycle (Cp sensors and "
+            "slice nodes)",
             lambda: self._health["n_assimilated"], Integer)
         out("cycle", "1", "forecast-analysis cycles done", lambda: self._health["cycle"], Integer)
 
@@ -106,7 +126,17 @@ class LatentGustEstimator(Fmi2Slave):
         calc("model_dt", Real, "the model's forecast step: the communication step to use", "c/U_inf")
         calc("card_digest", String, "sha256 (16 hex digits) of the model card")
         calc("card_summary", String, "JSON: the card's reynolds, dx, crop, crop_nx, crop_ny, sensor_fraction, dt, "
-             "name, cp_std (what a master checks against the solver)")
+             "name, cp_std, vorticity_scale (what a master checks against the solver)")
+        calc("n_slices", Integer, "number of vorticity slices assimilated (the slices parameter)")
+        for j in range(N_SLICES_MAX):
+            self._reg(Real(f"slice_x[{j + 1}]", causality=CALC, variability=Fmi2Variability.fixed,
+                           initial=Fmi2Initial.calculated, getter=lambda j=j: self._card["slice_x"][j],
+                           description=f"x of assimilated slice {j + 1} (the slices parameter; NaN beyond n_slices)"),
+                      "c")
+            self._reg(Real(f"slice_node_x[{j + 1}]", causality=CALC, variability=Fmi2Variability.fixed,
+                           initial=Fmi2Initial.calculated, getter=lambda j=j: self._card["slice_node_x"][j],
+                           description=f"x of the card's crop column slice {j + 1} reads "
+                                       "(estimator_fmu.observations.slice_mask; NaN beyond n_slices)"), "c")
 
     # -- variables ------------------------------------------------------------------------
     def _reg(self, var, unit: str) -> None:
@@ -122,6 +152,9 @@ class LatentGustEstimator(Fmi2Slave):
 
     def _set_cp(self, i: int, value) -> None:
         self._cp_in[i] = float(value)
+
+    def _set_slice(self, j: int, i: int, value) -> None:
+        self._slice_in[j, i] = float(value)
 
     def _error(self, msg: str) -> bool:
         self.log(msg, Fmi2Status.error)
@@ -172,16 +205,23 @@ class LatentGustEstimator(Fmi2Slave):
                 init = tuple(float(v) for v in json.loads(p["initial_latent"]))
             except (ValueError, TypeError) as err:
                 raise ConfigError("initial_latent", p["initial_latent"], "a JSON list of numbers") from err
+        slices = _parse_slices(p["slices"])
         settings = EstimatorSettings(ensemble_size=p["ensemble_size"], variant=p["variant"],
                                      noise_variance_cp=p["noise_variance_cp"], inflation=p["inflation"],
                                      seed=p["seed"], initial_bias=p["initial_bias"],
-                                     initial_variance=p["initial_variance"], initial_latent=init)
+                                     initial_variance=p["initial_variance"], initial_latent=init, slices=slices,
+                                     noise_variance_vorticity=p["noise_variance_vorticity"])
         model = load_model(folder)
         if model.n > N_LATENT_MAX:
             raise ConfigError("model latent_dim", model.n, f"≤ {N_LATENT_MAX} (the FMU's latent outputs)")
+        if slices and model.crop_y.size > N_SLICE_ROWS:
+            raise ConfigError("model crop rows (slices)", model.crop_y.size, f"≤ {N_SLICE_ROWS} (the slice inputs)")
         self._est = OnlineEstimator(model, settings)
+        k = len(slices)
+        sx, nx = np.full(N_SLICES_MAX, np.nan), np.full(N_SLICES_MAX, np.nan)
+        sx[:k], nx[:k] = slices, self._est.slice_node_x
         self._card.update(latent_dim=model.n, model_dt=float(model.forecast.dt), card_digest=card_digest(folder),
-                          card_summary=card_json(model.card))
+                          card_summary=card_json(model.card), n_slices=k, slice_x=sx, slice_node_x=nx)
         self._publish()
         self._write_vorticity()  # the prior's field at t0, as the solver writes its initial crop
 
@@ -196,8 +236,14 @@ class LatentGustEstimator(Fmi2Slave):
         if np.isinf(self._cp_in).any():
             j = int(np.flatnonzero(np.isinf(self._cp_in))[0])
             return self._error(f"input Cp[{j + 1}] = {self._cp_in[j]}: expected a finite value or NaN (missing)")
+        k, ny = self._card["n_slices"], self._est.model.crop_y.size
+        sl = self._slice_in[:k, :ny].copy() if k else None
+        if k and np.isinf(sl).any():
+            j, i = (int(v) for v in np.argwhere(np.isinf(sl))[0])
+            return self._error(f"input omega_slice[{j + 1},{i + 1}] = {sl[j, i]}: expected a finite value or NaN "
+                               "(missing)")
         try:
-            self._est.step(self._cp_in.copy())
+            self._est.step(self._cp_in.copy(), sl)
             self._publish()
             if self._est.k % self._p["vorticity_every"] == 0:
                 self._write_vorticity()
@@ -229,6 +275,23 @@ class LatentGustEstimator(Fmi2Slave):
         os.replace(tmp, path)
 
 
+
+
+def _parse_slices(text: str) -> tuple[float, ...]:
+    """The ``slices`` parameter: 'none'/'' → (); a JSON list of ≤ N_SLICES_MAX numbers → their x."""
+    from estimator_fmu.errors import ConfigError
+
+    if text.strip().lower() in ("", "none"):
+        return ()
+    want = f"'none' or a JSON list of at most {N_SLICES_MAX} x positions (c), e.g. '[-0.3, 0.5, 1.1]'"
+    try:
+        xs = json.loads(text)
+    except ValueError:
+        raise ConfigError("slices", text, want) from None
+    if not (isinstance(xs, list) and len(xs) <= N_SLICES_MAX
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in xs)):
+        raise ConfigError("slices", text, want)
+    return tuple(float(v) for v in xs)
 
 
 def _named(err: Exception) -> bool:

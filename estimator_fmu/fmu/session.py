@@ -1,7 +1,10 @@
 """One online estimation run: a model artifact wired into the library's EnKF (no FMI here).
 
-Units: ``step`` takes physical Cp; the card's normalisation maps them to network units, where
-the observation-noise variance applies (the card's ``noise_units``); outputs are physical.
+Units: ``step`` takes physical Cp (and, with ``slices``, the physical vorticity on them); the
+card's normalisation maps them to network units, where the observation-noise variances apply (the
+card's ``noise_units``); outputs are physical. The observation operator is the library's:
+``fastpath.pressure_observation`` alone, or ``observations.concat`` of it with
+``observations.masked_vorticity`` on ``observations.slice_mask`` of the card's crop nodes.
 The filter is exactly ``EnKF.forecast`` then ``EnKF.analysis`` (what ``EnKF.cycle`` does), on
 a ``numpy.random.default_rng(seed)`` that first draws the initial ensemble.
 """
@@ -16,11 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, ShapeError
 from ..fastpath import DenseStack, latent_dynamics, pressure_observation
 from ..filters import EnKF, Variant
-from ..models import HMM, InitialEnsemble
+from ..models import HMM, InitialEnsemble, Observation
 from ..networks import LOADS_OUTPUTS
+from ..observations import concat, masked_vorticity, slice_mask
 
 VARIANTS = {"auto": Variant.AUTO, "senkf": Variant.SENKF, "es": Variant.ES_ENKF}
 #: physical output name → (loads-head slice name, normalisation name)
@@ -31,7 +35,10 @@ LOADS = {"C_L": ("CL", "cl"), "C_D": ("CD", "cd"), "alpha": ("alpha", "alpha"), 
 class EstimatorSettings:
     """Filter settings (paper §3.1 defaults). ``noise_variance_cp`` is in normalised Cp units;
     ``initial_latent`` None: the card's encoded steady state; the initial ensemble is
-    N(initial_latent + initial_bias, initial_variance I)."""
+    N(initial_latent + initial_bias, initial_variance I). ``slices``: x (c) of the vertical
+    vorticity slices assimilated besides the pressure (empty: pressure only), each the crop column
+    that ``slice_mask`` picks; ``noise_variance_vorticity`` is in normalised vorticity units
+    (ω / the card's vorticity scale; physical variance = value · scale²)."""
 
     ensemble_size: int = 200
     variant: str = "auto"
@@ -41,13 +48,22 @@ class EstimatorSettings:
     initial_bias: float = 0.01
     initial_variance: float = 1e-4
     initial_latent: tuple[float, ...] | None = None
+    slices: tuple[float, ...] = ()
+    noise_variance_vorticity: float = 1e-1
 
     def __post_init__(self) -> None:
         if not (isinstance(self.ensemble_size, int) and 2 <= self.ensemble_size <= 100000):
             raise ConfigError("ensemble_size", self.ensemble_size, "an integer M in [2, 100000]")
         if self.variant not in VARIANTS:
             raise ConfigError("variant", self.variant, f"one of {sorted(VARIANTS)}")
-        for name in ("noise_variance_cp", "initial_variance", "inflation"):
+        try:
+            xs = tuple(float(v) for v in self.slices)
+        except (TypeError, ValueError):
+            raise ConfigError("slices", self.slices, "a sequence of slice x positions (c)") from None
+        if not all(math.isfinite(v) for v in xs):
+            raise ConfigError("slices", self.slices, "finite x positions")
+        object.__setattr__(self, "slices", xs)
+        for name in ("noise_variance_cp", "noise_variance_vorticity", "initial_variance", "inflation"):
             v = getattr(self, name)
             if not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
                 raise ConfigError(name, v, "a positive finite number")
@@ -74,6 +90,11 @@ class OnlineEstimator:
             raise ConfigError("initial_latent", list(np.atleast_1d(mu)), f"{n} finite numbers (latent_dim)")
         dyn = latent_dynamics(model, Q=model.Q, dtype=np.float64, M_max=M)
         obs = pressure_observation(model, variance=settings.noise_variance_cp, dtype=np.float64, M_max=M)
+        self.slice_columns: tuple[int, ...] = ()
+        self._vidx = None
+        if settings.slices:
+            obs, self.slice_columns, self._vidx = self._with_slices(obs, model, settings)
+        obs = Observation(_SameEnsemble(obs.h), obs.d, obs.R, obs.blocks)
         self.hmm = HMM(dyn, obs, InitialEnsemble(mu + settings.initial_bias, settings.initial_variance),
                        dt=model.forecast.dt)
         self.enkf = EnKF(variant=VARIANTS[settings.variant], inflation=settings.inflation, dtype=np.float64)
@@ -84,9 +105,48 @@ class OnlineEstimator:
         self.innovation_rms = 0.0
         self.n_assimilated = 0
 
-    def step(self, cp: np.ndarray) -> None:
-        """One cycle: forecast k−1 → k, analysis with the physical Cp (NaN = missing sensor)."""
+    @staticmethod
+    def _with_slices(obs, model, settings):
+        """Pressure + masked vorticity on the slices; the crop column of each slice (the one
+        ``slice_mask`` marks for its x alone) and the row-major node order of h's vorticity part."""
+        x, y = model.crop_x, model.crop_y
+        cols = tuple(int(np.flatnonzero(slice_mask(x, y, [xv]).any(axis=0))[0]) for xv in settings.slices)
+        if len(set(cols)) != len(cols):
+            raise ConfigError("slices", list(settings.slices), "x positions on distinct crop columns "
+                              f"(columns {list(cols)} of the card's crop x)")
+        mask = slice_mask(x, y, settings.slices)
+        vort = masked_vorticity(model.vorticity, mask, settings.noise_variance_vorticity,
+                                field_shape=model.field_shape)
+        return concat(obs, vort), cols, np.flatnonzero(mask.ravel())
+
+    @property
+    def slice_node_x(self) -> np.ndarray:
+        """x of the crop column each slice reads (the card's crop nodes)."""
+        return self.model.crop_x[list(self.slice_columns)]
+
+    def observation_vector(self, cp: np.ndarray, slices: np.ndarray | None = None) -> np.ndarray:
+        """y in the model's units: normalised Cp, then (with slices) the normalised vorticity in the
+        operator's order (row-major over the mask). ``slices`` (k, ny): physical vorticity of slice j
+        at crop row i; NaN = missing. The one place physical readings become network units."""
         y = np.asarray(self.model.normalise("cp", np.asarray(cp, np.float64)), np.float64)
+        k = len(self.slice_columns)
+        if not k:
+            if slices is not None and np.size(slices):
+                raise ShapeError("slices", np.shape(slices), "nothing: this estimator assimilates no slices")
+            return y
+        ny = self.model.crop_y.size
+        v = np.asarray(slices, np.float64) if slices is not None else None
+        if v is None or v.shape != (k, ny):
+            raise ShapeError("slices", () if v is None else v.shape, f"({k}, {ny}) = (slices, crop rows)")
+        field = np.full(self.model.field_shape, np.nan)
+        field[:, list(self.slice_columns)] = v.T
+        yv = np.asarray(self.model.normalise("vorticity", field.ravel()[self._vidx]), np.float64)
+        return np.concatenate([y, yv])
+
+    def step(self, cp: np.ndarray, slices: np.ndarray | None = None) -> None:
+        """One cycle: forecast k−1 → k, analysis with the physical Cp (NaN = missing sensor) and,
+        if the estimator has slices, their physical vorticity (k, ny) (NaN = missing node)."""
+        y = self.observation_vector(cp, slices)
         k = self.k + 1
         Ef = self.enkf.forecast(self.E, self.hmm.time(k - 1), self.hmm.dynamics, self.rng, k)
         ok = ~np.isnan(y)
@@ -122,6 +182,20 @@ class OnlineEstimator:
         return np.asarray(self.model.denormalise("vorticity", w[0, 0].numpy()), np.float32)
 
 
+class _SameEnsemble:
+    """h with a one-entry cache on the argument's identity: the health output (innovation) and
+    ``EnKF.analysis`` evaluate h on the same forecast ensemble object, so the decoder runs once.
+    The cached ensemble is held, so its id cannot be reused; nothing mutates E or h(E) in between."""
+
+    def __init__(self, h):
+        self.h, self._E, self._Y = h, None, None
+
+    def __call__(self, E):
+        if E is not self._E:
+            self._Y, self._E = np.array(self.h(E), copy=True), E
+        return self._Y
+
+
 def card_summary(card: dict) -> dict:
     """What a master checks against the solver: Re, Δx, crop, crop shape, sensors, model Δt."""
     g = card["grid"]
@@ -129,7 +203,8 @@ def card_summary(card: dict) -> dict:
             "domain": [float(v) for v in g["domain"]],
             "crop_nx": len(g["x"]), "crop_ny": len(g["y"]), "sensor_fraction": [float(v) for v in g["sensor_fraction"]],
             "dt": float(card["forecast"]["dt"]), "name": card.get("name", ""),
-            "cp_std": [float(v) for v in card["normalisation"]["cp"]["std"]]}
+            "cp_std": [float(v) for v in card["normalisation"]["cp"]["std"]],
+            "vorticity_scale": float(card["normalisation"]["vorticity"]["scale"])}
 
 
 def card_json(card: dict) -> str:

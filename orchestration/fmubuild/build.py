@@ -2,7 +2,7 @@
 
 Per FMU: ``pythonfmu build`` on the adapter script with its package copied into ``resources/``
 (the estimator's also gets the model artifact as ``resources/model`` when one is given), then
-three fixes to what pythonfmu writes:
+four fixes to what pythonfmu writes:
 
 1. ``binaries/linux64/<id>.so`` becomes the status shim (``fmi2_shim.c``, compiled here with
    ``$CC``/``cc``), which loads the pythonfmu binary (renamed ``<id>_pythonfmu.so``) and maps its
@@ -11,7 +11,8 @@ three fixes to what pythonfmu writes:
    neutralises pythonfmu's double release of its ``pyState`` at exit (offset found with ``nm``);
    the win64 binary is dropped (no shim for it: the FMUs are linux64 only);
 2. units: ``<UnitDefinitions>`` and a ``unit`` on every Real, from the adapter's ``units``;
-3. ``<InitialUnknowns>`` lists the calculated parameters (FMI 2.0 §2.2.8).
+3. ``<InitialUnknowns>`` lists the calculated parameters (FMI 2.0 §2.2.8);
+4. a non-finite Real ``start`` is spelled as XML Schema's ``NaN``/``INF``/``-INF``.
 
 Usage: ``python -m orchestration.fmubuild [--out build] [--model models/latentgust-cpu-v1]``.
 """
@@ -83,6 +84,10 @@ def _stage_package(package: str, dest: Path) -> Path:
     return target
 
 
+#: Python's spelling of the non-finite doubles → XML Schema's (xs:double)
+XSD_SPECIAL = {"nan": "NaN", "inf": "INF", "-inf": "-INF"}
+
+
 def _patch_description(xml: bytes, units: dict[str, str]) -> bytes:
     root = ET.fromstring(xml)
     used = sorted({units.get(v.get("name"), "1") for v in root.iter("ScalarVariable") if v.find("Real") is not None})
@@ -97,6 +102,8 @@ def _patch_description(xml: bytes, units: dict[str, str]) -> bytes:
         real = v.find("Real")
         if real is not None:
             real.set("unit", units.get(v.get("name"), "1"))
+            if real.get("start") in XSD_SPECIAL:  # pythonfmu writes f"{nan:.16g}" = "nan": not an xs:double
+                real.set("start", XSD_SPECIAL[real.get("start")])
         if v.get("causality") == "calculatedParameter":
             calculated.append(i)
     if calculated:

@@ -7,10 +7,12 @@ diagnostics → outputs. The solver steps on the ladder Δt = communication_step
 communication step by the solver's adaptive rule, or fixed by ``substeps``), so that every
 communication point is a solver step. The vorticity crop goes out through the file named by
 the ``crop_file`` parameter (a ``.npy`` float32 array (ny, nx), written atomically), so a master
-gets the field through FMI without importing this package. Errors never raise out of an FMI call:
-pythonfmu 0.7 turns an exception into fmi2Fatal and its exception path corrupts reference counts
-(a later garbage collection crashed the host); every error is logged with status fmi2Error
-instead, and the status shim of the build (``orchestration/fmubuild/fmi2_shim.c``) returns
+gets the field through FMI without importing this package. With ``slices_enabled`` the FMU also
+outputs the vorticity on the paper's vertical slices (``solver_fmu.cases.SLICE_X``) as the scalars
+``omega_slice[j,i]`` (slice j, crop row i); disabled, those outputs exist and are NaN. Errors
+never raise out of an FMI call: pythonfmu 0.7 turns an exception into fmi2Fatal and its exception
+path corrupts reference counts (a later garbage collection crashed the host); every error is
+logged with status fmi2Error instead, and the status shim of the build (``orchestration/fmubuild/fmi2_shim.c``) returns
 fmi2Error for a call that logged one.
 """
 
@@ -24,6 +26,10 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.enums import Fmi2Status
 
 N_SENSORS = 11
+#: rows declared per slice output: the paper crop's 120 y nodes (Δx 0.02 over y ∈ [−1.2, 1.2), the
+#: defaults below); the model description is fixed at build time, so rows beyond crop_ny are NaN and a
+#: crop with more rows is refused when slices are enabled
+N_SLICE_ROWS = 120
 PAR, CALC, INP, OUT = (Fmi2Causality.parameter, Fmi2Causality.calculatedParameter, Fmi2Causality.input,
                        Fmi2Causality.output)
 #: the FMU's states; calls outside the listed states return fmi2Error
@@ -48,10 +54,17 @@ class LatentGustSolver(Fmi2Slave):
             motion="ramp", alpha0=0.0, K=0.125, delta_alpha=math.pi / 6, t_ramp=1.0, alpha_rate_bound=2.5,
             gust=True, gust_Dx=2.0, gust_Dy=0.0, gust_sigma=0.1, gust_sigma_t=0.1, gust_x0=-0.8, gust_y0=0.0,
             gust_t0=1.0, start="steady", precursor_time=20.0, communication_step=0.024, substeps=0, cfl=1.0,
-            crop_file="", crop_every=1)
-        self._out = dict(alpha=0.0, alpha_dot=0.0, C_L=0.0, C_D=0.0, cp=np.zeros(N_SENSORS))
+            crop_file="", crop_every=1, slices_enabled=False)
+        from solver_fmu.cases import SLICE_X
+
+        self._slice_x = tuple(float(v) for v in SLICE_X)
+        n_sl = len(self._slice_x)
+        self._out = dict(alpha=0.0, alpha_dot=0.0, C_L=0.0, C_D=0.0, cp=np.zeros(N_SENSORS),
+                         slices=np.full((n_sl, N_SLICE_ROWS), np.nan))
+        self._slice_cols: list[int] = []
         self._alpha_in = 0.0
-        self._calc = dict(dt_solver=0.0, crop_nx=0, crop_ny=0, sensor_fraction=np.zeros(N_SENSORS))
+        self._calc = dict(dt_solver=0.0, crop_nx=0, crop_ny=0, sensor_fraction=np.zeros(N_SENSORS),
+                          slice_node_x=np.full(n_sl, np.nan))
 
         def par(name, cls, desc, unit="1", index=None, key=None):
             key = key or name
@@ -96,14 +109,16 @@ class LatentGustSolver(Fmi2Slave):
         par("crop_file", String, "file the vorticity crop is written to (.npy float32 (ny, nx), atomic "
             "replace); empty: not written")
         par("crop_every", Integer, "write the crop every N communication steps (and after initialisation)")
+        par("slices_enabled", Boolean, f"output the vorticity on the vertical slices slice_x[1..{n_sl}] "
+            "(omega_slice[j,i]); false: those outputs are NaN")
         self._reg(Real("alpha_in", causality=INP, start=0.0, getter=lambda: self._alpha_in,
                        setter=self._set_alpha_in,
                        description="angle of attack commanded for the END of the next step (motion='external'); "
                                    "alpha moves linearly from its current value over the step"), "rad")
 
-        def out(name, unit, desc, get):
+        def out(name, unit, desc, get, start=0.0):
             self._reg(Real(name, causality=OUT, variability=Fmi2Variability.continuous, initial=Fmi2Initial.exact,
-                           start=0.0, description=desc, getter=get), unit)
+                           start=start, description=desc, getter=get), unit)
 
         for i in range(N_SENSORS):
             side = ("suction side, from near the TE" if i < 5 else "leading edge" if i == 5
@@ -114,6 +129,12 @@ class LatentGustSolver(Fmi2Slave):
         out("C_D", "1", "drag coefficient", lambda: self._out["C_D"])
         out("alpha", "rad", "angle of attack", lambda: self._out["alpha"])
         out("alpha_dot", "rad U_inf/c", "pitch rate d alpha/dt", lambda: self._out["alpha_dot"])
+        for j, xv in enumerate(self._slice_x):
+            for i in range(N_SLICE_ROWS):
+                out(f"omega_slice[{j + 1},{i + 1}]", "U_inf/c",
+                    f"vorticity on slice {j + 1} (x = {xv:g} c: the crop column slice_node_x[{j + 1}]) at crop row "
+                    f"{i + 1} (y = crop y_min + {i} dx); NaN if slices_enabled is false or {i + 1} > crop_ny",
+                    lambda j=j, i=i: self._out["slices"][j, i], start=math.nan)
 
         def calc(name, cls, unit, desc, get):
             self._reg(cls(name, causality=CALC, variability=Fmi2Variability.fixed, initial=Fmi2Initial.calculated,
@@ -128,6 +149,14 @@ class LatentGustSolver(Fmi2Slave):
             calc(f"sensor_fraction[{i + 1}]", Real, "1",
                  f"arc-length fraction of sensor {i + 1} from the TE over the upper side",
                  lambda i=i: self._calc["sensor_fraction"][i])
+        for j, xv in enumerate(self._slice_x):
+            self._reg(Real(f"slice_x[{j + 1}]", causality=Fmi2Causality.local, variability=Fmi2Variability.constant,
+                           initial=Fmi2Initial.exact, start=xv, getter=lambda xv=xv: xv,
+                           description=f"x of vertical vorticity slice {j + 1} (solver_fmu.cases.SLICE_X; a constant "
+                                       "of the model description, readable before instantiation)"), "c")
+            calc(f"slice_node_x[{j + 1}]", Real, "c", f"x of the crop column slice {j + 1} reads (the crop node "
+                 "nearest to slice_x, as estimator_fmu.observations.slice_mask picks it); NaN if slices are disabled",
+                 lambda j=j: self._calc["slice_node_x"][j])
 
     # -- variables ------------------------------------------------------------------------
     def _reg(self, var, unit: str) -> None:
@@ -182,6 +211,8 @@ class LatentGustSolver(Fmi2Slave):
             raise ConfigError("substeps", p["substeps"], "an integer in [0, 100000] (0: automatic)")
         if not (isinstance(p["crop_every"], int) and p["crop_every"] >= 1):
             raise ConfigError("crop_every", p["crop_every"], "an integer ≥ 1")
+        if not isinstance(p["slices_enabled"], bool):
+            raise ConfigError("slices_enabled", p["slices_enabled"], "a Boolean")
         cfg = SolverConfig(reynolds=p["reynolds"], dx=p["dx"], domain=tuple(p["domain"]), crop=tuple(p["crop"]),
                            motion=motion, gust=gust, t_final=1e6, cfl=p["cfl"], start=p["start"],
                            precursor_time=p["precursor_time"])
@@ -211,8 +242,27 @@ class LatentGustSolver(Fmi2Slave):
         self._calc.update(dt_solver=solver.dt, crop_nx=len(solver.crop_x), crop_ny=len(solver.crop_y),
                           sensor_fraction=np.asarray(solver.sensor_fractions, float))
         self._alpha_in = solver.motion.alpha(0.0)
+        if self._p["slices_enabled"]:
+            self._slice_cols = self._slice_columns(solver)
+            self._calc["slice_node_x"] = np.asarray(solver.crop_x, float)[self._slice_cols]
         self._publish()
         self._write_crop()
+
+    def _slice_columns(self, solver) -> list[int]:
+        """The crop column of each slice: the node nearest to its x (``np.argmin``: the first of a
+        tie, the rule of ``estimator_fmu.observations.slice_mask`` on the card's crop x, which are
+        these nodes); the master compares both sides' ``slice_node_x`` before stepping."""
+        from solver_fmu.errors import ConfigError
+
+        x, ny = np.asarray(solver.crop_x, float), len(solver.crop_y)
+        if ny > N_SLICE_ROWS:
+            raise ConfigError("crop rows (slices_enabled)", ny, f"≤ {N_SLICE_ROWS} (the slice outputs declared)")
+        cols = []
+        for xv in self._slice_x:
+            if not x[0] <= xv <= x[-1]:
+                raise ConfigError("slice_x (slices_enabled)", xv, f"inside the crop nodes [{x[0]:g}, {x[-1]:g}]")
+            cols.append(int(np.argmin(np.abs(x - xv))))
+        return cols
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._state != STEPPING:
@@ -247,6 +297,9 @@ class LatentGustSolver(Fmi2Slave):
         d = self._solver.diagnostics()
         self._out.update(alpha=d.alpha, alpha_dot=d.alpha_dot, C_L=d.cl, C_D=d.cd, cp=np.asarray(d.cp, float))
         self._crop = d.vorticity
+        if self._slice_cols:
+            ny = d.vorticity.shape[0]
+            self._out["slices"][:, :ny] = np.asarray(d.vorticity, float)[:, self._slice_cols].T
 
     def _write_crop(self) -> None:
         path = self._p["crop_file"]

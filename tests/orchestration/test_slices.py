@@ -152,6 +152,11 @@ def test_master_wires_slices_through_their_sensor_model(fmus, model_path):
     xs = (0.5, -0.3)  # estimator slice 1 is the solver's slice 2: the wiring maps by x
     res = run(fmus["solver"], fmus["estimator"], _case(), model_path=model_path, slices=xs)
     assert res.slice_x == xs and res.slice_truth.shape == res.slice_readings.shape == (4, 2, NY)
+    cols = _columns(_CARD["grid"]["x"], _CARD["grid"]["y"], xs)
+    steps = np.round(res.fields_t / H).astype(int)
+    assert list(steps) == [0, 3]
+    for s, k in enumerate(steps):  # slice j carries the solver's vorticity at x = xs[j] (its crop snapshot)
+        np.testing.assert_array_equal(res.slice_truth[k].astype(np.float32), res.true_fields[s][:, cols].T)
     noise = res.slice_readings[1:] - res.slice_truth[1:]
     sigma = math.sqrt(1e-1) * _CARD["normalisation"]["vorticity"]["scale"]
     assert abs(noise.std() / sigma - 1) < 0.15 and np.isnan(res.slice_readings[0]).all()

@@ -9,6 +9,9 @@
    M = 200, interleaved, medians. Goal: overhead ≤ 0.5 ms.
 2. solver: ``Solver.advance(t + h)`` + ``diagnostics()`` vs the FMU's doStep + get the 15
    outputs, on the model's grid (start from rest, no crop file), medians per communication step.
+3. slices: the estimator FMU's cycle (set inputs → doStep → get outputs, M = 200) with 0, 1 and 3
+   vorticity slices, interleaved, medians; and the master's whole co-simulated step (solver +
+   sensors + estimator) with 0 and 3 slices over a short window.
 """
 
 from __future__ import annotations
@@ -102,13 +105,55 @@ def bench_solver(fmu_path: Path, model_path: Path, steps: int = 10, substeps: in
             "fmu_step_ms": round(fmu_ms, 2), "overhead_ms": round(fmu_ms - lib_ms, 2)}
 
 
+def bench_slices(fmus: dict[str, Path], model_path: Path, cycles: int = 30, steps: int = 10, M: int = 200) -> dict:
+    from orchestration.fmi import FMU
+    from orchestration.master import CP, CP_EST, EST, HEALTH, CosimCase
+    from orchestration.master import run as cosim
+    from orchestration.slices import variable_names
+    from solver_fmu.cases import SLICE_X
+
+    ny = len(json.loads((model_path / "card.json").read_text())["grid"]["y"])
+    rng = np.random.default_rng(4)
+    units = {}
+    for k in (0, 1, 3):
+        f = FMU(fmus["LatentGustEstimator"], f"bench-slices-{k}")
+        f.initialize({"model_path": str(model_path), "ensemble_size": M,
+                      "slices": json.dumps(list(SLICE_X[:k])) if k else "none"})
+        units[k] = (f, variable_names(range(1, k + 1), ny), [], [])
+    h = float(units[0][0].real(["model_dt"])[0])
+    for c in range(cycles):
+        cp = -0.5 + 0.01 * rng.standard_normal(11)
+        for f, names, times, cpu in units.values():
+            t, tc = time.perf_counter(), time.process_time()
+            f.set(dict(zip(CP, cp, strict=True)))
+            if names:
+                f.set(dict(zip(names, 0.1 * rng.standard_normal(len(names)), strict=True)))
+            f.do_step(c * h, h)
+            f.real(EST + HEALTH + CP_EST)
+            times.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - tc)
+    out = {"M": M, "rows_per_slice": ny}
+    for k, (f, _, times, cpu) in units.items():  # CPU time: less sensitive to a shared machine's load
+        f.close()
+        out[f"estimator_cycle_ms_{k}_slices"] = round(1e3 * float(np.median(times)), 2)
+        out[f"estimator_cycle_cpu_ms_{k}_slices"] = round(1e3 * float(np.median(cpu)), 2)
+    base = CosimCase(t_final=steps * h, start="rest", substeps=4, ensemble_size=M, field_every=10**6)
+    for k in (0, 3, 0, 3):  # interleaved, twice
+        tc = time.process_time()
+        res = cosim(fmus["LatentGustSolver"], fmus["LatentGustEstimator"], base, model_path=model_path, slices=k)
+        out.setdefault(f"cosim_step_ms_{k}_slices", []).append(round(res.timings["per_step_ms"], 1))
+        out.setdefault(f"cosim_run_cpu_s_{k}_slices", []).append(round(time.process_time() - tc, 2))
+    return out
+
+
 def run(model: Path = FIXTURE, fmus: Path = ROOT / "build", cycles: int = 200, steps: int = 10) -> dict:
     import torch
 
     torch.set_num_threads(1)
     paths = _fmus(Path(fmus))
     return {"estimator": bench_estimator(paths["LatentGustEstimator"], Path(model), cycles),
-            "solver": bench_solver(paths["LatentGustSolver"], Path(model), steps)}
+            "solver": bench_solver(paths["LatentGustSolver"], Path(model), steps),
+            "slices": bench_slices(paths, Path(model))}
 
 
 if __name__ == "__main__":

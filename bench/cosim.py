@@ -146,14 +146,16 @@ def bench_slices(fmus: dict[str, Path], model_path: Path, cycles: int = 30, step
     return out
 
 
-def run(model: Path = FIXTURE, fmus: Path = ROOT / "build", cycles: int = 200, steps: int = 10) -> dict:
+def run(model: Path = FIXTURE, fmus: Path = ROOT / "build", cycles: int = 200, steps: int = 10,
+        parts: tuple[str, ...] = ("estimator", "solver", "slices")) -> dict:
     import torch
 
     torch.set_num_threads(1)
     paths = _fmus(Path(fmus))
-    return {"estimator": bench_estimator(paths["LatentGustEstimator"], Path(model), cycles),
-            "solver": bench_solver(paths["LatentGustSolver"], Path(model), steps),
-            "slices": bench_slices(paths, Path(model))}
+    benches = {"estimator": lambda: bench_estimator(paths["LatentGustEstimator"], Path(model), cycles),
+               "solver": lambda: bench_solver(paths["LatentGustSolver"], Path(model), steps),
+               "slices": lambda: bench_slices(paths, Path(model))}
+    return {name: benches[name]() for name in parts}
 
 
 if __name__ == "__main__":
@@ -162,5 +164,7 @@ if __name__ == "__main__":
     ap.add_argument("--fmus", type=Path, default=ROOT / "build")
     ap.add_argument("--cycles", type=int, default=200)
     ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--only", choices=["estimator", "solver", "slices"], help="run one part")
     a = ap.parse_args()
-    print(json.dumps(run(a.model, a.fmus, a.cycles, a.steps), indent=2))
+    parts = (a.only,) if a.only else ("estimator", "solver", "slices")
+    print(json.dumps(run(a.model, a.fmus, a.cycles, a.steps, parts), indent=2))

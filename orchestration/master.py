@@ -152,11 +152,10 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
 
     if slices is not None:
         case = replace(case, slices=slices)
-    slice_xs = resolve(case.slices, solver_slice_x(solver_fmu)) if case.slices not in (0, ()) else ()
-
     if model_path is not None and not (Path(model_path) / "card.json").is_file():
         raise ModelNotFoundError(f"model artifact {model_path} not found (a folder with card.json and "
                                  "weights.safetensors)")
+    slice_xs = resolve(case.slices, solver_slice_x(solver_fmu)) if case.slices not in (0, ()) else ()
     tmp = tempfile.TemporaryDirectory(prefix="cosim-") if workdir is None else None
     work = Path(workdir or tmp.name)
     work.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,8 @@ def solver_slice_x(solver_fmu: str | Path) -> tuple[float, ...]:
     """The solver FMU's slice positions: its constants ``slice_x[j]`` (model description)."""
     from fmpy import read_model_description
 
+    if not Path(solver_fmu).is_file():
+        raise FileNotFoundError(f"FMU {solver_fmu} does not exist (build it with `make fmus`)")
     md = read_model_description(str(solver_fmu))
     found = {}
     for v in md.modelVariables:

@@ -59,8 +59,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     try:
         case = CosimCase(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
                          noise_variance=args.noise_variance, dropout=args.dropout, ensemble_size=args.ensemble,
-                         filter_seed=args.seed, model_error=args.model_error, field_every=args.field_every, order=args.order,
-                         slices=args.slices, slice_noise_variance=args.slice_noise_variance)
+                         filter_seed=args.seed, model_error=args.model_error, field_every=args.field_every,
+                         order=args.order, slices=args.slices, slice_noise_variance=args.slice_noise_variance)
     except CosimError as err:
         print(f"latentgust cosim: error: {err}", file=sys.stderr)
         return 2

@@ -163,6 +163,12 @@ def make_parser() -> argparse.ArgumentParser:
     from .cosim_cli import add_subparser as add_cosim  # the co-simulation stage
 
     add_cosim(sub)
+    from .replay_cli import add_subparser as add_replay  # recorded cases through the estimator FMU
+
+    add_replay(sub)
+    from .experiments.cli import add_subparser as add_experiments  # the paper's experiments
+
+    add_experiments(sub)
     return parser
 
 

@@ -124,7 +124,9 @@ def solver_parameters(case: CosimCase, card: dict, h: float, crop_file: str) -> 
 def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, model_path: str | Path | None = None,
         recorder=None, workdir: str | Path | None = None, progress=None) -> CosimResult:
     """Co-simulate ``case``; ``model_path`` None uses the model bundled in the estimator FMU.
-    ``recorder`` (optional) gets ``begin(meta)``, ``step(...)`` and ``end()`` calls."""
+    ``solver_fmu`` is the solver FMU's path, or a plant object with the same interface (the
+    replay plant, :class:`orchestration.replay.ReplayPlant`). ``recorder`` (optional) gets
+    ``begin(meta)``, ``step(...)`` and ``end()`` calls."""
     import tempfile
 
     if model_path is not None and not (Path(model_path) / "card.json").is_file():
@@ -148,7 +150,7 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
         card = json.loads(est.string("card_summary"))
         digest = est.string("card_digest")
         h = float(est.real(["model_dt"])[0])
-        solver = FMU(solver_fmu, "solver")
+        solver = FMU(solver_fmu, "solver") if isinstance(solver_fmu, str | Path) else solver_fmu
         t_init = time.perf_counter()
         solver.initialize(solver_parameters(case, card, h, crop_file))
         t_ready = time.perf_counter()

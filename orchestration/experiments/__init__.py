@@ -1,0 +1,1 @@
+"""The paper's experiments (issue 18): one module per experiment, cached, resumable."""

@@ -1,0 +1,75 @@
+"""``latentgust replay FILE --model DIR``: estimate a recorded case through the estimator FMU.
+
+FILE is a dataset case (``data/paper/cases/case_0014.nc``) or any result file of ``latentgust
+simulate --out``; it is played at the model's Δt by the replay plant (``orchestration.replay``)
+in place of the solver FMU, through the same master, sensor model and recording as ``latentgust
+cosim``, and writes the same outputs (OUT.mcap, OUT.png, OUT.nc). The file's Δt, sensors and crop
+must match the model card (else a ``ReplayMismatchError`` lists every difference, before any
+work). The sensor model adds noise of the estimator's variance by default (the recording is a
+simulation's truth); pass ``--no-sensor-noise`` for measured data that already carries its noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+DEFAULT_MODEL = Path("models/latentgust-cpu-v1")
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="estimate a recorded case (dataset case or result file) through the "
+                       "estimator FMU", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("file", type=Path, help="dataset case or result file (.nc/.h5)")
+    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help=f"model artifact (default {DEFAULT_MODEL})")
+    p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
+    p.add_argument("--t-final", type=float, default=None, help="replay only up to this time (default: all of it)")
+    p.add_argument("--noise-variance", type=float, default=1e-4, help="pressure noise variance (normalised Cp)")
+    p.add_argument("--sensor-noise", action=argparse.BooleanOptionalAction, default=True,
+                   help="add the sensor model's noise to the recorded Cp (default on)")
+    p.add_argument("--dropout", type=float, default=0.0)
+    p.add_argument("--ensemble", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--field-every", type=int, default=5, help="vorticity snapshot every N steps")
+    p.add_argument("--out", type=Path, default=None, help="output stem (default results/replay/<file stem>)")
+    p.set_defaults(func=cmd_replay)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .errors import CosimError
+    from .figures import decoded_truth, plot_run, save_summary
+    from .master import errors
+    from .recorder import McapRecorder
+    from .replay import ReplaySource, replay
+
+    if not (args.model / "card.json").is_file():
+        print(f"latentgust replay: error: no trained model at {args.model} (expected card.json and "
+              "weights.safetensors there); pass --model PATH.", file=sys.stderr)
+        return 2
+    est_fmu = args.fmus / "LatentGustEstimator.fmu"
+    if not est_fmu.is_file():
+        print(f"latentgust replay: error: FMU {est_fmu} not built: run `make fmus`", file=sys.stderr)
+        return 2
+    try:
+        src = ReplaySource.from_file(args.file)
+        over = {"noise_variance": args.noise_variance, "sensor_noise": args.sensor_noise, "dropout": args.dropout,
+                "ensemble_size": args.ensemble, "filter_seed": args.seed, "field_every": args.field_every}
+        if args.t_final is not None:
+            over["t_final"] = args.t_final
+        out = args.out or Path("results/replay") / src.name
+        rec = McapRecorder(out.with_suffix(".mcap"))
+        res = replay(src, est_fmu, args.model, recorder=rec, **over)
+    except CosimError as err:
+        print(f"latentgust replay: error: {err}", file=sys.stderr)
+        return 2
+    png = plot_run(res, out.with_suffix(".png"), decoded_truth(res, args.model) if len(res.fields_t) else None)
+    nc = save_summary(res, out.with_suffix(".nc"))
+    e, tm = errors(res), res.timings
+    print(f"replayed {src.name}: {res.t[-1]:.3f} c/U∞ in {tm['steps']} cycles ({tm['per_step_ms']:.2f} ms/cycle)")
+    print(f"C_L RMSE {e['rmse_C_L']:.4f} ({100 * e['rmse_C_L_rel_range']:.1f} % of its range), C_D RMSE "
+          f"{e['rmse_C_D']:.4f}, α RMSE {e['rmse_alpha_deg']:.2f}°, α̇ RMSE {e['rmse_alpha_dot']:.4f}, "
+          f"ε = {e['epsilon']:.3f}; inside ±2σ: C_L {100 * e['coverage_C_L']:.0f} %, "
+          f"α {100 * e['coverage_alpha']:.0f} %")
+    print(f"recording → {rec.path}\nfigure    → {png}\nsummary   → {nc}")
+    return 0

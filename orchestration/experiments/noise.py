@@ -29,7 +29,10 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
     from ..master import errors
     from . import pressure
 
-    truth = pressure.live_runs(settings, Output(out.folder.parent / pressure.NAME), progress)["live"]
+    upstream = Output(out.folder.parent / pressure.NAME)  # the live run is the pressure experiment's piece
+    truth = pressure.live_runs(settings, upstream, progress)["live"]
+    out.cache.hits += [f"{pressure.NAME}/{n}" for n in upstream.cache.hits]
+    out.cache.computed += [f"{pressure.NAME}/{n}" for n in upstream.cache.computed]
     model = load_model(settings.model)
     digest = settings.card_digest()
     runs, scf = {}, {}

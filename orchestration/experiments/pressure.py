@@ -33,7 +33,7 @@ def live_runs(settings: Settings, out: Output, progress=print) -> dict:
     runs = {}
     for name, gust in (("live", True), ("pitch_only", False)):
         case = cosim_case(settings, FIG5, name=f"fig5-{name}", gust=gust)
-        progress(f"  {NAME}: co-simulating '{name}' ({case.t_final:g} c/U∞)")
+        progress(f"  {NAME}: live run '{name}' ({case.t_final:g} c/U∞; co-simulated unless cached)")
         runs[name] = out.cache.piece(name, key_of(card=digest, case=case), lambda c=case: live(settings, c))
     return runs
 

@@ -6,7 +6,7 @@ STAMP    := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 
-.PHONY: setup run fmus test test-fast test-slow bench data data-fixed train train-fixed lint clean
+.PHONY: setup run fmus figures test test-fast test-slow bench data data-fixed train train-fixed lint clean
 
 #: the shipped model `make run` co-simulates with (issue 13 writes it)
 MODEL    ?= models/latentgust-cpu-v1
@@ -32,6 +32,15 @@ run: setup
 	  "Train and export it first (issue 13), or run 'make run MODEL=path/to/model'. No stand-in model is used." >&2; exit 2; }
 	$(MAKE) fmus
 	$(BIN)/latentgust cosim --model $(MODEL) --fmus build --out results/run
+
+# The paper's experiments and the test-split metrics (issue 18; docs/experiments.md) into
+# results/experiments/; cached: rerun to resume. Needs the shipped model and `make data`;
+# the shadow study also `make data-fixed` and `make train-fixed` (until then it says so and the target fails).
+figures: setup
+	@test -f $(MODEL)/card.json || { echo "make figures: no trained model at $(MODEL)/: run 'make train' first," \
+	  "or 'make figures MODEL=path/to/model'." >&2; exit 2; }
+	$(MAKE) fmus
+	$(BIN)/latentgust experiments all --model $(MODEL) --fmus build --out results/experiments
 
 test: setup
 	$(BIN)/pytest -q -m "not slow" --timeout=1200

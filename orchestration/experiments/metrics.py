@@ -64,6 +64,11 @@ def aggregate(records: dict[str, dict]) -> dict:
     return row
 
 
+def slug(label: str) -> str:
+    """A file-name-safe form of a configuration's label ("pressure, σ² = 1e-4" → "pressure_var1e-4")."""
+    return label.replace(", σ² = ", "_var").replace(" ", "_")
+
+
 def split_cases(settings: Settings, card: dict) -> tuple[Path, list[str]]:
     ids = list(card["split"]["test"])
     data = Path(settings.data) if settings.data is not None else Path(card["dataset"]["path"])
@@ -101,7 +106,7 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
             progress(f"  {NAME}: {label}: {cid}")
             key = key_of(card=digest, file=str(path.resolve()), mtime=path.stat().st_mtime_ns, over=over,
                          M=settings.ensemble, every=settings.field_every, t_final=settings.t_final)
-            records[cid] = cache.piece(f"{label.replace(' ', '').replace(',', '_')}_{cid}", key, compute)
+            records[cid] = cache.piece(f"{slug(label)}_{cid}", key, compute)
         table[label] = aggregate(records)
     result = {"model": str(settings.model), "card_digest": digest, "dataset": str(data), "test_cases": ids,
               "configs": CONFIGS, "table": table, "goals": goals(table)}

@@ -193,3 +193,23 @@ def test_prerequisites_are_named(fmus, model_path, tmp_path, capsys):
         assert main(["experiments", "slices", *args]) == 0
         assert "skipped" in (tmp_path / "slices" / "summary.md").read_text()
         assert json.loads((tmp_path / "experiments.json").read_text())["slices"]["status"] == "skipped"
+
+
+def test_decomposition_three_solver_runs(model_path, tmp_path, monkeypatch):
+    """Gust only, ramp only, combined on the card's grid (its domain widened: the FIG4 gust's 3σ
+    must fit), a short window with the instants moved inside it."""
+    from orchestration.experiments import decomposition
+
+    grid = decomposition.grid
+    monkeypatch.setattr(decomposition, "grid", lambda s: {**grid(s), "domain": (-1.6, 2.4, -0.9, 0.9)})
+    monkeypatch.setattr(decomposition, "INSTANTS", (2 * H, 4 * H))
+    settings = Settings(model=model_path, t_final=4 * H, start="rest", substeps=2)
+    cfg = decomposition.configs(settings)
+    assert cfg["gust"].motion.kind.value == "fixed" and cfg["ramp"].gust is None
+    assert cfg["combined"].gust == cfg["gust"].gust and cfg["combined"].motion == cfg["ramp"].motion
+    o = Output(tmp_path / "decomposition")
+    n = decomposition.run(settings, o, progress=lambda s: None)
+    assert sorted(o.cache.computed) == ["combined", "gust", "ramp"]
+    assert all(n[r]["snapshots"] == 5 and len(n[r]["at"]) == 2 for r in decomposition.RUNS)
+    for f in ("loads.png", "vorticity.png", "numbers.json", "summary.md"):
+        assert (tmp_path / "decomposition" / f).stat().st_size > 0, f

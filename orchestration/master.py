@@ -74,6 +74,7 @@ class CosimCase:
     initial_variance: float = 1e-4
     model_error: bool = True
     field_every: int = 5
+    field_std: bool = False  # also record the ensemble std of the decoded vorticity (M decodes per snapshot)
     substeps: int = 0
     order: str = "gauss-seidel"
     solver_parameters: dict = field(default_factory=dict)
@@ -108,6 +109,7 @@ class CosimResult:
     card_digest: str
     case: CosimCase
     timings: dict = field(default_factory=dict)
+    std_fields: np.ndarray | None = None  # (S, ny, nx) ensemble std of the decoded vorticity (case.field_std)
     slice_x: tuple[float, ...] = ()       # x of the assimilated slices (empty: pressure only)
     slice_truth: np.ndarray | None = None     # (K+1, k, ny) solver vorticity on the slices
     slice_readings: np.ndarray | None = None  # (K+1, k, ny) sensor readings; row 0 NaN
@@ -164,6 +166,7 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
     work = Path(workdir or tmp.name)
     work.mkdir(parents=True, exist_ok=True)
     crop_file, est_file = str(work / "truth_vorticity.npy"), str(work / "estimate_vorticity.npy")
+    std_file = str(work / "estimate_vorticity_std.npy") if case.field_std else ""
     t_wall = time.perf_counter()
     est = FMU(estimator_fmu, "estimator")
     solver = None
@@ -174,6 +177,7 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
                         "noise_variance_cp": case.noise_variance, "inflation": case.inflation,
                         "seed": case.filter_seed, "initial_bias": case.initial_bias,
                         "initial_variance": case.initial_variance, "vorticity_file": est_file,
+                        "vorticity_std_file": std_file,
                         "vorticity_every": case.field_every, "slices": estimator_parameter(slice_xs),
                         "noise_variance_vorticity": case.slice_noise_variance,
                         "model_error": bool(case.model_error)})
@@ -220,7 +224,7 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             snap = None
             if k % case.field_every == 0 and Path(crop_file).exists():  # both FMUs write at k = 0 too
                 snap = (np.load(crop_file), np.load(est_file) if Path(est_file).exists() else None)
-                fields.add(k * h, *snap)
+                fields.add(k * h, *snap, np.load(std_file) if std_file and Path(std_file).exists() else None)
             if recorder is not None:
                 recorder.step(k * h, truth, reading, e, snap)
 
@@ -260,6 +264,8 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
     timings = {"estimator_init_s": t_init - t_wall, "solver_init_s": t_ready - t_init,
                "loop_s": t_end - t_loop, "steps": n_steps, "per_step_ms": 1e3 * (t_end - t_loop) / max(n_steps, 1)}
     res = rows.result(fields, card, digest, case, timings)
+    if case.field_std:
+        res.std_fields = fields.stack(fields.std)
     if ks:
         res.slice_x = slice_xs
         res.slice_truth = np.array([r[0] for r in slice_rows])
@@ -287,12 +293,13 @@ class _Rows:
 
 class _Fields:
     def __init__(self):
-        self.t, self.true, self.est = [], [], []
+        self.t, self.true, self.est, self.std = [], [], [], []
 
-    def add(self, t, true, est):
+    def add(self, t, true, est, std=None):
         self.t.append(t)
         self.true.append(true)
         self.est.append(est if est is not None else np.full_like(true, np.nan))
+        self.std.append(std if std is not None else np.full_like(true, np.nan))
 
     @staticmethod
     def stack(a):

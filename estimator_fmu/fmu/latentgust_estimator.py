@@ -47,7 +47,8 @@ class LatentGustEstimator(Fmi2Slave):
         self._est = None
         self._p = dict(model_path="", ensemble_size=200, variant="auto", noise_variance_cp=1e-4, inflation=1.0,
                        seed=0, initial_bias=0.01, initial_variance=1e-4, initial_latent="", vorticity_file="",
-                       vorticity_every=1, model_error=True, slices="none", noise_variance_vorticity=1e-1)
+                       vorticity_std_file="", vorticity_every=1, model_error=True, slices="none",
+                       noise_variance_vorticity=1e-1)
         self._cp_in = np.zeros(N_SENSORS)
         self._slice_in = np.full((N_SLICES_MAX, N_SLICE_ROWS), np.nan)
         self._o = dict(C_L=(0.0, 0.0), C_D=(0.0, 0.0), alpha=(0.0, 0.0), alpha_dot=(0.0, 0.0),
@@ -77,6 +78,9 @@ class LatentGustEstimator(Fmi2Slave):
             "card's encoded steady undisturbed state")
         par("vorticity_file", String, "file the decoded mean vorticity (.npy float32 (ny, nx), physical) is "
             "written to, atomically; empty: not written")
+        par("vorticity_std_file", String, "file the ensemble standard deviation of the decoded vorticity (.npy "
+            "float32 (ny, nx), physical; M decoder evaluations) is written to with the mean, atomically; empty: not "
+            "written")
         par("vorticity_every", Integer, "write the decoded vorticity every N cycles")
         par("slices", String, f"vertical vorticity slices assimilated besides the pressure: 'none' (or empty), or a "
             f"JSON list of up to {N_SLICES_MAX} x positions in c, e.g. '[-0.3]' or '[-0.3, 0.5, 1.1]' (the paper's); "
@@ -270,12 +274,14 @@ class LatentGustEstimator(Fmi2Slave):
                             cycle=self._est.k)
 
     def _write_vorticity(self) -> None:
-        path = self._p["vorticity_file"]
-        if not path:
-            return
-        tmp = f"{path}.{os.getpid()}.{id(self)}.tmp.npy"
-        np.save(tmp, self._est.vorticity_mean())
-        os.replace(tmp, path)
+        for key, field in (("vorticity_file", self._est.vorticity_mean),
+                           ("vorticity_std_file", self._est.vorticity_std)):
+            path = self._p[key]
+            if not path:
+                continue
+            tmp = f"{path}.{os.getpid()}.{id(self)}.tmp.npy"
+            np.save(tmp, field())
+            os.replace(tmp, path)
 
 
 

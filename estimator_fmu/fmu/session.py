@@ -200,6 +200,17 @@ class OnlineEstimator:
             w = self.model.decoder(torch.as_tensor(self.E.mean(axis=0)[None], dtype=torch.float32))
         return np.asarray(self.model.denormalise("vorticity", w[0, 0].numpy()), np.float32)
 
+    def vorticity_std(self, chunk: int = 50) -> np.ndarray:
+        """Ensemble standard deviation (ddof 1) of the decoded vorticity of every member, physical
+        units, (ny, nx) float32: the posterior uncertainty map (M decoder evaluations)."""
+        import torch
+
+        with torch.no_grad():
+            w = torch.cat([self.model.decoder(torch.as_tensor(self.E[a:a + chunk], dtype=torch.float32))[:, 0]
+                           for a in range(0, self.E.shape[0], chunk)]).double().numpy()
+        scale = float(self.model.card["normalisation"]["vorticity"]["scale"])  # ω = scale · ω_n (no offset)
+        return np.asarray(scale * w.std(axis=0, ddof=1), np.float32)
+
 
 class _SameEnsemble:
     """h with a one-entry cache on the argument's identity: the health output (innovation) and

@@ -39,7 +39,7 @@ def _live(settings: Settings, case, xs, how: str):
 
     solver, est = settings.fmu("Solver"), settings.fmu("Estimator")
     if how == "case":
-        return run(solver, est, dataclasses.replace(case, slices=tuple(xs)), model_path=settings.model)
+        return run(solver, est, dataclasses.replace(case, slices=tuple(xs), field_std=True), model_path=settings.model)
     return run(solver, est, case, model_path=settings.model, slices=tuple(xs))
 
 

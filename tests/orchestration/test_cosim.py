@@ -171,3 +171,25 @@ def test_case_validation():
     with pytest.raises(Exception, match="order"):
         CosimCase(order="parallel")
     assert math.isclose(CosimCase().K, 1.125)
+
+
+def test_posterior_vorticity_std_is_the_member_spread(fmus, model_path):
+    """field_std: the estimator FMU writes the ensemble std of the decoded vorticity; it equals
+    the std over members decoded one by one by the library (same readings, same seed)."""
+    import torch
+
+    from estimator_fmu.artifact import load_model
+    from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
+
+    res = run(fmus["solver"], fmus["estimator"], _case(field_std=True), model_path=model_path)
+    assert res.std_fields.shape == res.est_fields.shape == (3, 58, 133)
+    model = load_model(model_path)
+    est = OnlineEstimator(model, EstimatorSettings(ensemble_size=30))
+    for y in res.readings[1:3]:
+        est.step(y)
+    with torch.no_grad():
+        members = np.stack([model.denormalise("vorticity", model.decoder(torch.as_tensor(e[None], dtype=torch.float32))
+                                              [0, 0].numpy().astype(np.float64)) for e in est.E])
+    np.testing.assert_allclose(res.std_fields[1], members.std(axis=0, ddof=1), rtol=1e-5, atol=1e-6)
+    assert res.std_fields[1].max() > 0
+    assert run(fmus["solver"], fmus["estimator"], _case(), model_path=model_path).std_fields is None

@@ -21,6 +21,16 @@ def _atomic(path: Path, write) -> Path:
     return path
 
 
+def plot_band(ax, res, q: str, band: str = "mean ± 2σ", mean: str = "estimate") -> None:
+    """Truth, estimated mean and its ±2σ band of load/kinematic ``q`` (α in degrees) on ``ax``."""
+    s = math.degrees(1) if q == "alpha" else 1.0
+    m, sd = res.estimate[f"{q}_mean"] * s, res.estimate[f"{q}_std"] * s
+    ax.fill_between(res.t, m - 2 * sd, m + 2 * sd, color="C1", alpha=0.3, label=band)
+    ax.plot(res.t, res.truth[q] * s, "k", lw=1.2, label="truth")
+    ax.plot(res.t, m, "C1--", lw=1.2, label=mean)
+    ax.set_ylabel(LABELS[q])
+
+
 def plot_run(res: CosimResult, path: str | Path, decoded_truth: np.ndarray | None = None) -> Path:
     """Truth vs mean ± 2σ for C_L, C_D, α, α̇; vorticity snapshots: true, (true-decoded,) estimated."""
     import matplotlib
@@ -34,12 +44,7 @@ def plot_run(res: CosimResult, path: str | Path, decoded_truth: np.ndarray | Non
     gs = fig.add_gridspec(2 + rows, max(n_snap, 2) * 2)
     for i, q in enumerate(LOADS):
         ax = fig.add_subplot(gs[i // 2, (i % 2) * max(n_snap, 2):(i % 2 + 1) * max(n_snap, 2)])
-        s = math.degrees(1) if q == "alpha" else 1.0
-        m, sd = res.estimate[f"{q}_mean"] * s, res.estimate[f"{q}_std"] * s
-        ax.fill_between(res.t, m - 2 * sd, m + 2 * sd, color="C1", alpha=0.3, label="mean ± 2σ")
-        ax.plot(res.t, res.truth[q] * s, "k", lw=1.2, label="truth")
-        ax.plot(res.t, m, "C1--", lw=1.2, label="estimate")
-        ax.set_ylabel(LABELS[q])
+        plot_band(ax, res, q)
         ax.set_xlabel("t (c/U∞)")
         if i == 0:
             ax.legend(fontsize=8)

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from ..figures import plot_band
 from .common import Output, Settings, key_of, nearest, pyplot
 from .runs import QUANTITIES, Observability, cosim_case, forecast_ensembles, live
 
@@ -21,7 +22,6 @@ NAME = "pressure"
 FIELD_INSTANTS = (0.9, 1.4, 2.3, 3.5)
 MODE_INSTANTS = (0.8, 1.0, 1.4, 2.3)
 N_MODES = 3
-LABELS = {"C_L": "$C_L$", "C_D": "$C_D$", "alpha": r"$\alpha$ (deg)", "alpha_dot": r"$\dot\alpha$"}
 
 
 def live_runs(settings: Settings, out: Output, progress=print) -> dict:
@@ -121,12 +121,7 @@ def _loads_figure(res, out: Output) -> None:
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
     for ax, q in zip(axes.flat, QUANTITIES, strict=True):
-        s = math.degrees(1) if q == "alpha" else 1.0
-        m, sd = res.estimate[f"{q}_mean"] * s, res.estimate[f"{q}_std"] * s
-        ax.fill_between(res.t, m - 2 * sd, m + 2 * sd, color="C1", alpha=0.3, label="uncertainty (±2σ)")
-        ax.plot(res.t, res.truth[q] * s, "k", lw=1.2, label="truth")
-        ax.plot(res.t, m, "C1--", lw=1.2, label="mean")
-        ax.set_ylabel(LABELS[q])
+        plot_band(ax, res, q, band="uncertainty (±2σ)", mean="mean")
     axes[0, 0].legend(fontsize=8)
     for ax in axes[1]:
         ax.set_xlabel("t (c/U∞)")

@@ -212,33 +212,54 @@ def test_pitching_airfoil_with_gust_disc_momentum_balance_matches_forcing():
     assert max(errors) < 0.03
 
 
-@pytest.mark.xfail(reason="goal missed: for the thin NACA 0012 the integrated pressure + shear differs "
-                          "from the forcing-based force by 14.0 %, 2.9 % and 5.9 % at t = 0.6, 0.9, 1.2, "
-                          "Δx = 0.02 (Roma kernel: 11.9, 2.7, 5.5 %). At t = 0.6, during the gust's passage, the "
-                          "gap is the pressure force's normal component (C_L from pressure + shear −3.96 against "
-                          "−4.55 from the forcing); the shear changes it by < 1 % whichever probes extrapolate "
-                          "it. The pressure field itself agrees with the forcing: the disc balances of the test "
-                          "above are within 1.7 % at the same instants. What misses is the wall value of P_B, "
-                          "probed at 2Δx and 3Δx (inside the reach of the smeared forcing and of the bilinear "
-                          "stencil) and extrapolated linearly: single probes at 2, 3, 4, 6 Δx give C_L −4.09, "
-                          "−4.21, −4.40, −4.69, and no fixed distance is within 3 % at all three instants. The "
-                          "cylinder's drag agrees within 1 %. The gap closes under refinement: 5.6, 2.4, "
-                          "3.0 % at Δx = 0.01 (10.8, 7.3, 5.9 % at 0.04)")
+def traction_gaps(s: Solver, times) -> tuple[np.ndarray, np.ndarray]:
+    """(t, |pressure + shear − forcing force| / |forcing force|) at ``times``: the surface force
+    from all surface points under the sensor probe rule plus the wall shear (traction_force)."""
+    out = []
+    for t in times:
+        s.advance(float(t))
+        fp, fv = s.traction_force()
+        F = s.body_force()
+        out.append((s.t, np.linalg.norm(fp + fv - F) / np.linalg.norm(F)))
+    return np.array(out).T
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "goal missed (docs/wall-pressure.md): over the window t ∈ [0.2, 1.5] (every 0.05) at Δx = 0.02 the "
+    "surface pressure + shear misses the forcing force by up to 21.1 % (t = 0.45, the gust's passage; "
+    "mean 8.2 %; 14.0 / 2.9 / 5.9 % at t = 0.6 / 0.9 / 1.2). Half of the miss is already there in the steady "
+    "flow at α = 0 (drag 0.388 against 0.440, 11.7 %: wall shear and pressure drag extrapolated from 2Δx and 3Δx "
+    "through the delta function's smearing), the rest is the leading edge (radius 0.016 < Δx) during the gust. "
+    "No probe rule tried (2Δx; 3Δx/4Δx linear; 2/3/4Δx quadratic) nor the forcing-based jump rule is within 3 %"))
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
+    from bench.wall_pressure import PITCH_GUST_WINDOW
     from solver_fmu.run import steady_state
 
     cfg = PITCH_GUST
     omega0, force0 = steady_state(cfg)
     s = Solver(cfg, initial_vorticity=omega0)
     s.force_points = force0
-    errors = []
-    for t in (0.6, 0.9, 1.2):
-        s.advance(t)
-        fp, fv = s.traction_force()
-        F = s.body_force()
-        errors.append(np.linalg.norm(fp + fv - F) / np.linalg.norm(F))
-    print("NACA 0012 pitching + gust: traction vs forcing relative differences", np.round(errors, 4))
-    assert max(errors) < 0.03
+    t, err = traction_gaps(s, np.arange(PITCH_GUST_WINDOW[0], PITCH_GUST_WINDOW[1] + 1e-9, 0.05))
+    k = int(np.argmax(err))
+    print(f"NACA 0012 pitching + gust, t ∈ [{t[0]:.2f}, {t[-1]:.2f}]: traction vs forcing up to {err[k]:.4f} "
+          f"(t = {t[k]:.3f}), mean {err.mean():.4f}; at 0.6/0.9/1.2: {np.round(np.interp([0.6, 0.9, 1.2], t, err), 4)}")
+    assert err.max() < 0.03
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "goal missed (docs/wall-pressure.md): over the Fig. 4 gust passage t ∈ [0.8, 1.6] at Δx = 0.02 the "
+    "surface pressure + shear misses the forcing force by up to 31.5 % (t = 1.16, where the lift changes sign and "
+    "the force is the drag alone; mean 9.1 %); the same wall rule misses the steady drag by 11.7 %"))
+def test_fig4_gust_passage_surface_traction_matches_forcing():
+    from bench.wall_pressure import FIG4_WINDOW
+    from solver_fmu.run import start_state
+
+    s = start_state(Solver(FIG4(t_final=FIG4_WINDOW[1])))
+    t, err = traction_gaps(s, np.arange(FIG4_WINDOW[0], FIG4_WINDOW[1] + 1e-9, 0.048))
+    k = int(np.argmax(err))
+    print(f"Fig. 4 gust passage, t ∈ [{t[0]:.2f}, {t[-1]:.2f}]: traction vs forcing up to {err[k]:.4f} "
+          f"(t = {t[k]:.3f}), mean {err.mean():.4f}")
+    assert err.max() < 0.03
 
 
 @pytest.fixture(scope="module")

@@ -34,7 +34,8 @@ def grids(reference):
     for case in CASES:
         coarse, mid = (case_run(case, dx, np.asarray(PAPER_SENSORS), forces=False) for dx in (0.04, 0.02))
         ref = reference["cases"][case]
-        assert np.allclose(mid["t"], ref["t"], atol=1e-9)
+        if case == "fig4":  # the same instants (a steady case has one, at its own relaxation time)
+            assert np.allclose(mid["t"], ref["t"], atol=1e-9) and np.allclose(coarse["t"], ref["t"], atol=1e-9)
         out[case] = tuple(np.asarray(r) for r in (coarse["sensors"], mid["sensors"], ref["sensors"]))
         runs[case] = mid
     return out, runs
@@ -76,7 +77,8 @@ MISSED = {
                "leading-edge Cp 1.152 / 1.322 / 1.400 on Δx = 0.04 / 0.02 / 0.01",
     "steady10": "orders 2.38 2.66 0.89 4.59 −3.75 −0.21 1.46 2.08 2.74 −0.07 −1.23 (sensors 1 … 11); "
                 "leading-edge Cp 0.852 / 0.760 / 0.866 on Δx = 0.04 / 0.02 / 0.01",
-    "fig4": "FIG4_ORDERS",
+    "fig4": "orders 1.13 1.03 0.49 0.97 0.34 2.21 1.82 1.75 1.56 1.47 1.09 (sensors 1 … 11): sensors 3–5, the "
+            "suction side from x ≈ 0.5 to the suction peak, below 1",
 }
 
 

@@ -4,12 +4,13 @@ sensor's Cp(t) (docs/wall-pressure.md).
 
     python -m bench.wall_pressure force --case pitch-gust --dx 0.02      # traction vs forcing over a window
     python -m bench.wall_pressure force --case fig4 --dx 0.02
-    python -m bench.wall_pressure sensors --case steady0 --dx 0.04 0.02 0.01 --out cp.json
-    python -m bench.wall_pressure sensors --case fig4 --dx 0.04 0.02 0.01 --out cp.json
+    python -m bench.wall_pressure force --profile --case fig4 --dx 0.04 0.02 0.01 --out fig4.json   # grid study
+    python -m bench.wall_pressure reference --out tests/fixtures/wall_pressure_dx001.json      # ≈ 45 min
+    python -m bench.wall_pressure reference --from-runs steady0.json steady10.json fig4.json --out …
 
 Steady states at Δx ≥ 0.02 are the cached precursors (20 units from rest); at Δx = 0.01 the
 precursor of Δx = 0.02 is interpolated and relaxed for :data:`FINE_RELAX` units (a 20-unit
-precursor at Δx = 0.01 takes ≈ 15 min on one core).
+precursor at Δx = 0.01 is ≈ 6700 steps, five times the relaxation's 1333).
 """
 
 from __future__ import annotations
@@ -208,7 +209,7 @@ def reference(runs_by_case: dict[str, list[dict]]) -> dict:
     per case the instants and the sensor Cp on Δx = 0.01, and the Δx = 0.04 and 0.02 values of the
     same study (a run that no longer reproduces them means the solver changed: regenerate).
     The runs' solver sensor Cp ("sensors"), or for runs made before it was recorded their "lin23"
-    rule (the same rule, 2Δx/3Δx probes extrapolated linearly: equal to 1e-12 where both are)."""
+    rule (the same rule, 2Δx/3Δx probes extrapolated linearly: bit-identical where both are)."""
     import subprocess
 
     from solver_fmu.bodies import PAPER_SENSORS

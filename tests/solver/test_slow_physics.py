@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from bench.studies import cylinder_sequenced, disc_momentum, disc_terms, shedding_cylinder, strouhal
+from bench.wall_pressure import FIG4_WINDOW, PITCH_GUST, PITCH_GUST_WINDOW
 from solver_fmu.cases import FIG4
-from solver_fmu.config import BodyConfig, GustConfig, MotionConfig, SolverConfig
+from solver_fmu.config import BodyConfig, MotionConfig, SolverConfig
 from solver_fmu.run import simulate
 from solver_fmu.solver import Solver
 
@@ -182,8 +183,6 @@ def test_cylinder_surface_traction_lift_matches_forcing_over_shedding_cycles(cyl
     assert rel.max() < 0.03
 
 
-PITCH_GUST = SolverConfig(motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.5),
-                          gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05))
 
 
 def test_pitching_airfoil_with_gust_disc_momentum_balance_matches_forcing():
@@ -227,12 +226,11 @@ def traction_gaps(s: Solver, times) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.xfail(strict=True, reason=(
     "goal missed (docs/wall-pressure.md): over the window t ∈ [0.2, 1.5] (every 0.05) at Δx = 0.02 the "
     "surface pressure + shear misses the forcing force by up to 21.1 % (t = 0.45, the gust's passage; "
-    "mean 8.2 %; 14.0 / 2.9 / 5.9 % at t = 0.6 / 0.9 / 1.2). Half of the miss is already there in the steady "
+    "mean 8.2 %; 14.0 / 2.9 / 5.9 % at t = 0.6 / 0.9 / 1.2). A large part is already there in the steady "
     "flow at α = 0 (drag 0.388 against 0.440, 11.7 %: wall shear and pressure drag extrapolated from 2Δx and 3Δx "
     "through the delta function's smearing), the rest is the leading edge (radius 0.016 < Δx) during the gust. "
     "No probe rule tried (2Δx; 3Δx/4Δx linear; 2/3/4Δx quadratic) nor the forcing-based jump rule is within 3 %"))
 def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
-    from bench.wall_pressure import PITCH_GUST_WINDOW
     from solver_fmu.run import steady_state
 
     cfg = PITCH_GUST
@@ -248,10 +246,10 @@ def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
 
 @pytest.mark.xfail(strict=True, reason=(
     "goal missed (docs/wall-pressure.md): over the Fig. 4 gust passage t ∈ [0.8, 1.6] at Δx = 0.02 the "
-    "surface pressure + shear misses the forcing force by up to 31.5 % (t = 1.16, where the lift changes sign and "
-    "the force is the drag alone; mean 9.1 %); the same wall rule misses the steady drag by 11.7 %"))
+    "surface pressure + shear misses the forcing force by up to 21.4 % (t = 1.57, the force back to the drag; "
+    "mean 8.7 %; sampled every 0.024 at Δt = 0.0012: up to 31.5 % at t = 1.16, where the lift changes sign); the "
+    "same wall rule misses the steady drag by 11.7 %; 59.4 / 31.5 / 12.0 % on Δx = 0.04 / 0.02 / 0.01"))
 def test_fig4_gust_passage_surface_traction_matches_forcing():
-    from bench.wall_pressure import FIG4_WINDOW
     from solver_fmu.run import start_state
 
     s = start_state(Solver(FIG4(t_final=FIG4_WINDOW[1])))

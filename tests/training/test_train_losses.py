@@ -45,3 +45,30 @@ def test_forecast_terms_ignore_the_padding():
     assert t["one_step"] == 0 and t["rollout"] == 0 and t["equilibrium"] == 0
     t2 = forecast_terms(step, paths, torch.ones(1, 3, dtype=torch.bool), None)
     assert torch.isclose(t2["one_step"], torch.tensor(16.0 / 2))  # (0 + 16) over 2 pairs
+
+
+def test_batched_rollout_equals_one_case_at_a_time():
+    """rollout_finals runs all cases in one batch; each case's final error and step count equal
+    a per-case loop (cases of different lengths and starts, one of zero steps)."""
+    import torch
+
+    from training.train.metrics import rollout_finals
+
+    g = torch.Generator().manual_seed(3)
+    A = 0.9 * torch.eye(3) + 0.05 * torch.randn(3, 3, generator=g, dtype=torch.float64)
+
+    def step(x):
+        return x @ A.T + 0.01 * torch.tanh(x)
+
+    paths = {"a": torch.randn(9, 3, generator=g, dtype=torch.float64),
+             "b": torch.randn(14, 3, generator=g, dtype=torch.float64),
+             "c": torch.randn(4, 3, generator=g, dtype=torch.float64)}
+    starts = {"a": 2, "b": 0, "c": 3}
+    finals, steps = rollout_finals(step, paths, starts, ["a", "b", "c"])
+    for c, xi in paths.items():
+        w = xi[starts[c]:]
+        x = w[:1]
+        for _ in range(w.shape[0] - 1):
+            x = step(x)
+        assert steps[c] == w.shape[0] - 1
+        assert abs(finals[c] - float(torch.linalg.vector_norm(x[0] - w[-1]))) < 1e-12

@@ -60,19 +60,31 @@ def split_metrics(nets: dict, forecast, data, norm: dict, ids: list[str], kinema
     out["forecast_one_step_rmse"] = float(np.sqrt(np.mean(r ** 2)))
     allxi = torch.cat([paths[c] for c in ids]).double()
     std = float(torch.sqrt(allxi.var(0).sum()))
-    finals, steps = {}, {}
-    for c in ids:
-        xi = paths[c][starts[c]:].to(device)
-        x = xi[:1]
-        for _ in range(xi.shape[0] - 1):
-            x = forecast(x)
-        finals[c] = float(torch.linalg.vector_norm(x[0] - xi[-1]))
-        steps[c] = int(xi.shape[0] - 1)
+    finals, steps = rollout_finals(forecast, paths, starts, ids, device)
     out.update({"latent_std_norm": std, "rollout_final_error": finals, "rollout_steps": steps,
                 "rollout_final_error_max": max(finals.values()),
                 "rollout_final_error_mean": float(np.mean(list(finals.values())))})
     out["goals"] = goals(out)
     return out
+
+
+@torch.no_grad()
+def rollout_finals(forecast, paths: dict, starts: dict, ids: list[str], device="cpu"
+                   ) -> tuple[dict[str, float], dict[str, int]]:
+    """Open-loop rollout of each case from its window start to its last snapshot: the final
+    latent error ‖ξ̂_end − ξ_end‖ and the step count per case. All cases run in one batch (one
+    forecast call per step), each read off at its own length."""
+    windows = [paths[c][starts[c]:].to(device) for c in ids]
+    steps = {c: int(w.shape[0] - 1) for c, w in zip(ids, windows, strict=True)}
+    x = torch.stack([w[0] for w in windows])
+    at = {c: w[0] for c, w in zip(ids, windows, strict=True) if steps[c] == 0}
+    for k in range(1, max(steps.values(), default=0) + 1):
+        x = forecast(x)
+        for i, c in enumerate(ids):
+            if steps[c] == k:
+                at[c] = x[i]
+    finals = {c: float(torch.linalg.vector_norm(at[c] - w[-1])) for c, w in zip(ids, windows, strict=True)}
+    return finals, steps
 
 
 def observation_error(validation: dict, norm: dict) -> dict:

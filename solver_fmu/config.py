@@ -183,13 +183,73 @@ class GustConfig:
 
 
 @dataclass(frozen=True)
+class WakeConfig:
+    """The far-wake buffer (:mod:`solver_fmu.wake`, docs/wake.md): every ``every`` steps the
+    vorticity within ``buffer`` of the domain's outflow edge x_max (and within ``lateral`` of its
+    lateral edges; 0: none) becomes coarse vortex blobs on a lattice of spacing ``ratio``·Δx, which
+    move with the flow and keep acting on it (their Biot–Savart streamfunction is added to the
+    grid's) until they pass x_max + ``length`` or leave ``margin`` beyond the lateral edges."""
+
+    buffer: float = 0.5
+    lateral: float = 0.5
+    length: float = 12.0
+    margin: float = 2.0
+    ratio: int = 8
+    every: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("buffer", "lateral", "length", "margin"):
+            value = getattr(self, name)
+            _require(_finite(value) and value >= 0, f"wake.{name}", value, "a finite length ≥ 0")
+        _require(isinstance(self.ratio, int) and 2 <= self.ratio <= 32, "wake.ratio", self.ratio,
+                 "an integer coarse-lattice ratio in [2, 32]")
+        _require(isinstance(self.every, int) and 1 <= self.every <= 50, "wake.every", self.every,
+                 "an integer number of steps in [1, 50]")
+
+    def min_buffer(self, dx: float) -> float:
+        """The narrowest band that vorticity cannot cross between two transfers: a step's three
+        explicit stages widen a field's support by up to 3 cells (the cut the transfer leaves is
+        sharp), for ``every`` steps, plus 2 cells."""
+        return (3 * self.every + 2) * dx
+
+
+#: The wake buffer of the default setup.
+DEFAULT_WAKE = WakeConfig()
+
+
+@dataclass(frozen=True)
+class DomainPreset:
+    """A named vorticity domain and what happens at its edge (``wake`` None: vorticity dropped)."""
+
+    name: str
+    description: str
+    domain: tuple[float, float, float, float]
+    wake: WakeConfig | None
+
+    def fields(self) -> dict:
+        """The SolverConfig fields of the preset."""
+        return {"domain": self.domain, "wake": self.wake}
+
+
+#: name → preset. ``paper``: the paper's (−2, 4) × (−2, 2), vorticity dropped at the edge (for
+#: reproduction); ``default``: the same grid with the far-wake buffer (issue 17, docs/wake.md).
+DOMAIN_PRESETS: dict[str, DomainPreset] = {p.name: p for p in (
+    DomainPreset("paper", "the paper's domain; vorticity leaving it is dropped", PAPER_DOMAIN, None),
+    DomainPreset("default", "the paper's grid; vorticity leaving it kept as coarse vortex blobs (far-wake buffer)",
+                 PAPER_DOMAIN, DEFAULT_WAKE),
+)}
+
+
+@dataclass(frozen=True)
 class SolverConfig:
     """One flow case. Defaults: the paper's NACA 0012 at Re = 100, Δx = 0.02, a K = 0.125 ramp,
     no gust, 6 convective times, stored every 3 steps.
 
     ``domain`` is the vorticity-carrying region (x_min, x_max, y_min, y_max) of the inertial
     grid; the velocity is that of an unbounded fluid (lattice Green's function), so nothing
-    confines the flow at its edge: vorticity that leaves it is dropped.
+    confines the flow at its edge. ``wake``: vorticity that reaches the edge is kept as coarse
+    vortex blobs that go on acting on the flow (:class:`WakeConfig`); None drops it (the paper).
+    Named pairs of the two: :data:`DOMAIN_PRESETS`.
     ``dt`` None picks the step: with ``store_interval``, per storage interval Δt = interval/k from
     the measured flow speed, the known gust forcing and the accuracy cap a = νΔt/Δx² ≤ ``fourier``
     (:class:`solver_fmu.timestep.TimeStepLadder`); without, the constant rule Δt = min(fourier·Δx²/ν,
@@ -200,6 +260,7 @@ class SolverConfig:
     reynolds: float = 100.0
     dx: float = 0.02
     domain: tuple[float, float, float, float] = PAPER_DOMAIN
+    wake: WakeConfig | None = DEFAULT_WAKE  # None: vorticity leaving the domain is dropped (the paper)
     crop: tuple[float, float, float, float] = PAPER_CROP
     body: BodyConfig | None = field(default_factory=BodyConfig)  # None: free flow (verification)
     motion: MotionConfig = field(default_factory=MotionConfig)
@@ -233,6 +294,19 @@ class SolverConfig:
         c0, c1, d0, d1 = self.crop
         _require(c1 > c0 and d1 > d0 and c0 >= x0 and c1 <= x1 and d0 >= y0 and d1 <= y1,
                  "crop", self.crop, f"a window inside the domain {self.domain}")
+        if self.wake is not None:
+            w = self.wake
+            _require(isinstance(w, WakeConfig), "wake", w, "a WakeConfig or None")
+            _require(w.buffer >= w.min_buffer(self.dx), "wake.buffer", w.buffer,
+                     f"≥ {w.min_buffer(self.dx):.4g} (vorticity must not reach the edge between transfers)")
+            _require(w.lateral == 0 or w.lateral >= w.min_buffer(self.dx), "wake.lateral", w.lateral,
+                     f"0 or ≥ {w.min_buffer(self.dx):.4g}")
+            if self.body is not None:  # the disc the body sweeps about the pivot stays clear of the bands
+                b, (px, py) = self.body, self.motion.pivot
+                r = abs(complex(b.center[0] - px, b.center[1] - py)) + b.size
+                _require(px + r <= x1 - w.buffer and py - r >= y0 + w.lateral and py + r <= y1 - w.lateral,
+                         "wake.buffer", (w.buffer, w.lateral),
+                         f"transfer bands clear of the body (within {r:.3g} of the pivot {self.motion.pivot})")
         _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")
         if self.dt is not None:
             _require(_finite(self.dt) and 0 < self.dt <= 0.1, "dt", self.dt, "0 < Δt ≤ 0.1")
@@ -293,7 +367,10 @@ class SolverConfig:
                 return [conv(v) for v in obj]
             return obj
 
-        return conv(self)  # type: ignore[return-value]
+        out = conv(self)
+        if out["wake"] is None:  # a config without the buffer reads (and hashes) as it did before it existed
+            del out["wake"]
+        return out  # type: ignore[return-value]
 
     @classmethod
     def from_dict(cls, data: dict) -> SolverConfig:
@@ -304,6 +381,10 @@ class SolverConfig:
             data["motion"] = MotionConfig(**data["motion"])
         if data.get("gust") is not None and isinstance(data["gust"], dict):
             data["gust"] = GustConfig(**data["gust"])
+        if "wake" not in data:
+            data["wake"] = None  # written before the wake buffer existed: the edge dropped vorticity
+        elif isinstance(data["wake"], dict):
+            data["wake"] = WakeConfig(**data["wake"])
         return cls(**data)
 
     def to_json(self) -> str:

@@ -109,6 +109,8 @@ def surface_pressure(s: Solver, fractions: np.ndarray | None = None, distance: f
 
     def probe(ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
         pb = map_coordinates(P, (ix - 0.5 - ci0, iy - 0.5 - cj0), order=1)
+        if s.wake is not None:  # the far wake's blobs: their pressure −∂φ_b/∂t (solver_fmu.wake)
+            pb = pb + s.wake.pressure(np.stack([g.x0 + ix * g.h, g.y0 + iy * g.h], axis=-1))
         uu = map_coordinates(u, (ix, iy - 0.5), order=1)
         vv = map_coordinates(v, (ix - 0.5, iy), order=1)
         return (2 * pb + speed2 - (uu**2 + vv**2)) / speed2

@@ -46,29 +46,36 @@ def _precursor_key(pre: SolverConfig) -> str:
 RELAX_TIME = 0.6
 
 
-def _load_state(path: Path, expected: dict) -> tuple[np.ndarray, np.ndarray] | None:
+def _load_state(path: Path, expected: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
     if not path.exists():
         return None
     try:
         with np.load(path) as data:
             if json.loads(str(data["config"])) != expected:
                 raise RestartFileError(f"{path}: stored config does not match the requested precursor")
-            return data["omega"].copy(), data["force"].copy()
+            wake = data["wake"].copy() if "wake" in data else None
+            return data["omega"].copy(), data["force"].copy(), wake
     except (OSError, KeyError, ValueError) as err:
         raise RestartFileError(f"saved precursor state {path} is unreadable ({err}); delete it to recompute") from err
 
 
 def _save_state(path: Path, solver: Solver, config: SolverConfig) -> None:
+    extra = {"wake": solver.wake.state()} if solver.wake is not None else {}
     with atomic_path(path) as tmp:
-        np.savez(tmp, omega=solver.omega, force=solver.force_points, config=config.to_json())
+        np.savez(tmp, omega=solver.omega, force=solver.force_points, config=config.to_json(), **extra)
+
+
+def _solver_state(solver: Solver) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    return solver.omega.copy(), solver.force_points.copy(), None if solver.wake is None else solver.wake.state()
 
 
 def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None = None,
-                 dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 dt: float | None = None, wake: bool = False) -> tuple:
     """(vorticity, surface point forces) of the steady flow at α₀, from the cache or a precursor
     run from rest of ``precursor_time`` convective times; with ``dt``, then relaxed for
     :data:`RELAX_TIME` at that Δt (the case's first step), so that a case started from it is
-    steady from its first snapshot (cached per Δt)."""
+    steady from its first snapshot (cached per Δt). ``wake``: the far wake's blobs as a third
+    item (None without a wake buffer), for ``Solver.set_state(*state)``."""
     pre = precursor_config(cfg)
     folder = Path(cache) if cache is not None else cache_dir() / "precursor"
     path = folder / f"steady_{_precursor_key(pre)}.npz"
@@ -77,19 +84,19 @@ def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None =
         solver = Solver(pre)
         _march(solver, pre.t_final, progress, "precursor (steady α₀)")
         _save_state(path, solver, pre)
-        state = solver.omega.copy(), solver.force_points.copy()
-    if dt is None:
-        return state
-    relax = pre.replace(dt=dt, t_final=RELAX_TIME)
-    path = folder / f"steady_{_precursor_key(relax)}.npz"
-    relaxed = _load_state(path, relax.to_dict())
-    if relaxed is None:
-        solver = Solver(relax, initial_vorticity=state[0])
-        solver.force_points = state[1]
-        _march(solver, RELAX_TIME, progress, f"precursor relaxed at Δt = {dt:.4g}")
-        _save_state(path, solver, relax)
-        relaxed = solver.omega.copy(), solver.force_points.copy()
-    return relaxed
+        state = _solver_state(solver)
+    if dt is not None:
+        relax = pre.replace(dt=dt, t_final=RELAX_TIME)
+        path = folder / f"steady_{_precursor_key(relax)}.npz"
+        relaxed = _load_state(path, relax.to_dict())
+        if relaxed is None:
+            solver = Solver(relax)
+            solver.set_state(*state)
+            _march(solver, RELAX_TIME, progress, f"precursor relaxed at Δt = {dt:.4g}")
+            _save_state(path, solver, relax)
+            relaxed = _solver_state(solver)
+        state = relaxed
+    return state if wake else state[:2]
 
 
 def _march(solver: Solver, t_final: float, progress: bool, label: str, on_store: Callable | None = None,
@@ -139,8 +146,8 @@ def start_state(solver: Solver, progress: bool = False) -> Solver:
     rest keeps the zero vorticity. Shared by :func:`simulate` and the solver FMU."""
     cfg = solver.config
     if cfg.start == "steady":
-        solver.set_state(*steady_state(cfg, progress=progress))
-        solver.set_state(*steady_state(cfg, progress=progress, dt=solver.first_time_step()))
+        solver.set_state(*steady_state(cfg, progress=progress, wake=True))
+        solver.set_state(*steady_state(cfg, progress=progress, dt=solver.first_time_step(), wake=True))
     return solver
 
 

@@ -24,6 +24,7 @@ from .lgf import BoxPoisson, CompactPoisson, FreeSpacePoisson, heat_kernel_1d, k
 from .motion import Motion, pose
 from .stepper import Compact, System, if_herk_step
 from .timestep import ADVECTIVE_LIMIT, TimeStepLadder, amplification, time_step
+from .wake import WakeBuffer
 
 #: Index into the kernel tables, ordered (Δt/3, 2Δt/3, 0), of the stepper's heat step ``which``
 #: (1: Δt/3, 2: 2Δt/3, 0: none).
@@ -97,6 +98,8 @@ class Solver:
         self.nu = cfg.nu
         self.U = np.asarray(cfg.freestream, float)
         self.poisson = FreeSpacePoisson(g.nx, g.ny, g.h, interior=True)  # ω vanishes on the boundary ring
+        # the far wake: vorticity past the domain's edge, as coarse blobs (solver_fmu.wake)
+        self.wake = WakeBuffer(cfg.wake, g, cfg.freestream) if cfg.wake is not None else None
         self._pressure_poisson: FreeSpacePoisson | None = None
         self._r_body = r_body
         # the Δt ladder: interval T, k steps of T/k in interval n (t = nT + jT/k); without a
@@ -139,11 +142,12 @@ class Solver:
         self.omega = np.zeros((g.nx, g.ny)) if initial_vorticity is None else np.array(initial_vorticity, float)
         if self.omega.shape != (g.nx, g.ny):
             raise StateError(f"initial vorticity has shape {self.omega.shape}, expected {(g.nx, g.ny)}")
-        self.psi = self.poisson.solve(self.omega)
+        self.psi = self.streamfunction(self.omega)
         self._force_points = np.zeros((0 if self.body is None else self.body.n, 2))  # on the fluid, at t
         self._force_sample: tuple[float, np.ndarray] | None = None  # (time, force) the next step extrapolates from
-        self._system = System(self.heat, self.poisson.solve, self.rhs, self.constrain, self.heat_compact,
-                              self.streamfunction_compact, self.mask)
+        self._system = System(self.heat, self.streamfunction, self.rhs, self.constrain, self.heat_compact,
+                              self.streamfunction_compact, self.mask,
+                              None if self.wake is None else self._wake_end_of_step)
 
     # -- the Δt ladder ----------------------------------------------------------------------
     def _use(self, k: int) -> None:
@@ -182,12 +186,30 @@ class Solver:
             self._begin_interval()
         return self.dt
 
-    def set_state(self, omega: np.ndarray, force_points: np.ndarray | None = None) -> None:
-        """Replace the vorticity (and the recorded surface forces) at the current time."""
+    def streamfunction(self, omega: np.ndarray) -> np.ndarray:
+        """ψ of the grid vorticity ``omega`` (free space) plus that of the far wake's blobs."""
+        psi = self.poisson.solve(omega)
+        if self.wake is not None and len(self.wake.blobs):
+            psi += self.wake.psi
+        return psi
+
+    def _wake_end_of_step(self, z: np.ndarray) -> None:
+        """The far wake at the step's end: blobs moved over Δt, every ``wake.every`` steps the
+        outflow band of ``z`` moved into blobs (in place), ψ_b renewed for the final solve."""
+        self.wake.after_step(z, self.dt)
+
+    def set_state(self, omega: np.ndarray, force_points: np.ndarray | None = None,
+                  wake: np.ndarray | None = None) -> None:
+        """Replace the vorticity (and the recorded surface forces, and the far wake's blobs:
+        :meth:`solver_fmu.wake.WakeBuffer.state`) at the current time."""
         omega = np.array(omega, float)
         if omega.shape != self.omega.shape:
             raise StateError(f"vorticity has shape {omega.shape}, expected {self.omega.shape}")
-        self.omega, self.psi = omega, self.poisson.solve(omega)
+        if wake is not None:
+            if self.wake is None:
+                raise StateError("a far-wake state was given to a solver without a wake buffer (config.wake None)")
+            self.wake.load(wake)
+        self.omega, self.psi = omega, self.streamfunction(omega)
         self._speed = (-1, 0.0)
         if force_points is not None:
             self.force_points = force_points
@@ -297,6 +319,7 @@ class Solver:
             F_t = F
         self.omega, self.psi, self._force_points = w, psi, F_t
         self._force_sample = (t_mid, F)
+
 
     def check_health(self) -> None:
         if not np.isfinite(self.omega).all():

@@ -55,6 +55,9 @@ class System:
     heat_compact: Callable[[Compact, int], Compact]  # H_which of a compact field (which ∈ {1, 2})
     streamfunction_compact: Callable[[Compact, int], np.ndarray]  # ψ(H_which b) on the grid (which ∈ {1, 2, 0})
     mask: Callable[[np.ndarray], np.ndarray]
+    # end_of_step(z): called on the step's last field before its Poisson solve, may change it in
+    # place (the far-wake buffer moves its outflow band into blobs there: no extra solve)
+    end_of_step: Callable[[np.ndarray], None] | None = None
 
 
 def _heated(sys: System, b: Compact | None, which: int) -> Compact | None:
@@ -104,6 +107,8 @@ def if_herk_step(sys: System, y: np.ndarray, psi: np.ndarray, t: float, dt: floa
     if b2 is not None:
         b2.add_to(x, 0.75 * dt)
     z = sys.heat(x, 2) + 0.25 * dt * r3
+    if sys.end_of_step is not None:
+        sys.end_of_step(z)
     psi_z = sys.streamfunction(z)
     F3, b3 = sys.constrain(z, psi_z, t3, 0.25 * dt, 0)
     y_new, psi_new = _add_stage_force(sys, z, psi_z, b3, b3, 0.25 * dt, 0)

@@ -1,0 +1,132 @@
+"""Issue 17 §1: how the outflow edge of the vorticity domain changes the loads (docs/wake.md).
+
+    python -m bench.wake run --case pitch --domain default [--out /work/data/ref17]
+    python -m bench.wake compare --out /work/data/ref17
+    python -m bench.wake cost [--steps 40 --repeats 3]
+
+``run``: one case (``pitch``: the K = 0.4 pitch-up without gust; ``fig4``: ``solver_fmu.cases.FIG4``)
+on one domain option of :data:`OPTIONS`, saved as ``<case>_<option>.nc``. ``compare``: the RMS
+errors of C_L, C_D and every sensor's Cp over t ∈ [0, 6] relative to the largest magnitude of the
+reference run (``ref``), and the steady C_D at α = 0 (the first snapshot: the precursor). ``cost``:
+ms per solver step of each option at the same Δt, side by side in one process, repeated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from solver_fmu.cases import FIG4, PAPER_STORE_INTERVAL, paper_ramp
+from solver_fmu.config import SolverConfig, WakeConfig
+from solver_fmu.io import load_result, save_result
+from solver_fmu.run import simulate, start_state
+from solver_fmu.solver import Solver
+
+#: option → SolverConfig overrides
+OPTIONS: dict[str, dict] = {
+    "default": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": None},  # the old default: the paper's domain
+    "x8": {"domain": (-2.0, 8.0, -2.0, 2.0), "wake": None},
+    "ref": {"domain": (-2.0, 16.0, -4.0, 4.0), "wake": None},
+    "buffer": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": WakeConfig()},
+    "buffer-x": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": WakeConfig(lateral=0.0)},
+}
+
+
+def case_config(case: str, option: str) -> SolverConfig:
+    over = dict(OPTIONS[option])
+    if case == "pitch":
+        return SolverConfig(motion=paper_ramp(0.4), gust=None, store_interval=PAPER_STORE_INTERVAL, **over)
+    if case == "fig4":
+        return FIG4(**over)
+    raise SystemExit(f"unknown case {case!r}")
+
+
+def run(case: str, option: str, out: Path) -> None:
+    cfg = case_config(case, option)
+    t0 = time.perf_counter()
+    res = simulate(cfg)
+    path = save_result(res, out / f"{case}_{option}.nc")
+    print(json.dumps({"case": case, "option": option, "file": str(path), "wall_s": round(time.perf_counter() - t0, 1),
+                      "steps": res.timings["steps"], "march_s": round(res.timings["march_s"], 1),
+                      "precursor_s": round(res.timings["precursor_s"], 1), "cl_end": float(res.cl[-1]),
+                      "cd0": float(res.cd[0])}), flush=True)
+
+
+def rms_rel(a: np.ndarray, ref: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((a - ref) ** 2)) / np.max(np.abs(ref)))
+
+
+def compare(out: Path, window: float = 6.0) -> None:
+    for case in ("pitch", "fig4"):
+        ref_path = out / f"{case}_ref.nc"
+        if not ref_path.exists():
+            continue
+        ref = load_result(ref_path)
+        for path in sorted(out.glob(f"{case}_*.nc")):
+            option = path.stem[len(case) + 1:]
+            if option == "ref":
+                continue
+            r = load_result(path)
+            n = min(len(r.t), len(ref.t))
+            if not np.allclose(r.t[:n], ref.t[:n], atol=1e-9):
+                raise SystemExit(f"{path}: time grid differs from the reference")
+            m = r.t[:n] <= window + 1e-9
+            cp = [rms_rel(r.cp[:n][m, k], ref.cp[:n][m, k]) for k in range(ref.cp.shape[1])]
+            row = {"case": case, "option": option, "cl_%": 100 * rms_rel(r.cl[:n][m], ref.cl[:n][m]),
+                   "cd_%": 100 * rms_rel(r.cd[:n][m], ref.cd[:n][m]), "cp_max_%": 100 * max(cp),
+                   "cp_worst_sensor": int(np.argmax(cp)) + 1, "cd0_%": 100 * (r.cd[0] / ref.cd[0] - 1),
+                   "cl6": float(r.cl[:n][m][-1]), "cl6_ref": float(ref.cl[:n][m][-1]),
+                   "cd0": float(r.cd[0]), "cd0_ref": float(ref.cd[0])}
+            print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}), flush=True)
+
+
+def cost(options: list[str], steps: int, repeats: int, dt: float) -> None:
+    solvers = {}
+    for opt in options:
+        s = Solver(case_config("pitch", opt).replace(dt=dt))
+        start_state(s)
+        s.advance(1.0 + 4 * dt)  # into the ramp: the Schur solves iterate as in a moving case
+        solvers[opt] = s
+    times: dict[str, list[float]] = {o: [] for o in options}
+    for _ in range(repeats):
+        for opt, s in solvers.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                s.step()
+            times[opt].append(1e3 * (time.perf_counter() - t0) / steps)
+    base = min(times[options[0]])
+    for opt in options:
+        print(json.dumps({"option": opt, "ms_per_step": [round(v, 2) for v in times[opt]],
+                          "best": round(min(times[opt]), 2), "ratio": round(min(times[opt]) / base, 3)}), flush=True)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m bench.wake")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--case", required=True, choices=("pitch", "fig4"))
+    r.add_argument("--option", required=True)
+    r.add_argument("--out", type=Path, default=Path("/work/data/ref17"))
+    c = sub.add_parser("compare")
+    c.add_argument("--out", type=Path, default=Path("/work/data/ref17"))
+    k = sub.add_parser("cost")
+    k.add_argument("--options", nargs="+", default=list(OPTIONS))
+    k.add_argument("--steps", type=int, default=40)
+    k.add_argument("--repeats", type=int, default=3)
+    k.add_argument("--dt", type=float, default=0.012)
+    a = p.parse_args(argv)
+    if a.cmd == "run":
+        a.out.mkdir(parents=True, exist_ok=True)
+        run(a.case, a.option, a.out)
+    elif a.cmd == "compare":
+        compare(a.out)
+    else:
+        cost(a.options, a.steps, a.repeats, a.dt)
+
+
+if __name__ == "__main__":
+    main()

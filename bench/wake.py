@@ -76,12 +76,13 @@ def compare(out: Path, window: float = 6.0) -> None:
                 raise SystemExit(f"{path}: time grid differs from the reference")
             m = r.t[:n] <= window + 1e-9
             cp = [rms_rel(r.cp[:n][m, k], ref.cp[:n][m, k]) for k in range(ref.cp.shape[1])]
-            row = {"case": case, "option": option, "cl_%": 100 * rms_rel(r.cl[:n][m], ref.cl[:n][m]),
-                   "cd_%": 100 * rms_rel(r.cd[:n][m], ref.cd[:n][m]), "cp_max_%": 100 * max(cp),
+            cl, cd = rms_rel(r.cl[:n][m], ref.cl[:n][m]), rms_rel(r.cd[:n][m], ref.cd[:n][m])
+            row = {"case": case, "option": option, "cl_%": 100 * cl, "cd_%": 100 * cd, "cp_max_%": 100 * max(cp),
                    "cp_worst_sensor": int(np.argmax(cp)) + 1, "cd0_%": 100 * (r.cd[0] / ref.cd[0] - 1),
                    "cl6": float(r.cl[:n][m][-1]), "cl6_ref": float(ref.cl[:n][m][-1]),
                    "cd0": float(r.cd[0]), "cd0_ref": float(ref.cd[0])}
-            print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}), flush=True)
+            print(json.dumps({k: round(float(v), 4) if isinstance(v, float | np.floating) else v
+                              for k, v in row.items()}), flush=True)
 
 
 def cost(options: list[str], steps: int, repeats: int, dt: float) -> None:

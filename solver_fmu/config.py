@@ -182,6 +182,14 @@ class GustConfig:
         _require(abs(self.Dx) <= 20 and abs(self.Dy) <= 20, "gust.Dy", self.Dy, "|D| ≤ 20")
 
 
+def _body_reach(body: BodyConfig, pivot: tuple[float, float]) -> float:
+    """Radius about ``pivot`` of a disc that holds the body at every angle."""
+    cx, cy = body.center[0] - pivot[0], body.center[1] - pivot[1]
+    if body.kind is BodyKind.NACA0012:  # leading edge at the centre, chord along x
+        return max(math.hypot(cx, cy), math.hypot(cx + body.size, cy)) + 0.1 * body.size
+    return math.hypot(cx, cy) + 0.5 * body.size
+
+
 @dataclass(frozen=True)
 class WakeConfig:
     """The far-wake buffer (:mod:`solver_fmu.wake`, docs/wake.md): every ``every`` steps the
@@ -205,6 +213,15 @@ class WakeConfig:
                  "an integer coarse-lattice ratio in [2, 32]")
         _require(isinstance(self.every, int) and 1 <= self.every <= 50, "wake.every", self.every,
                  "an integer number of steps in [1, 50]")
+
+    def band(self, dx: float) -> float:
+        """Width of the outflow band at grid spacing ``dx``: ``buffer``, widened to
+        :meth:`min_buffer` on coarse grids."""
+        return max(self.buffer, self.min_buffer(dx))
+
+    def side_band(self, dx: float) -> float:
+        """Width of the lateral bands (0: none)."""
+        return max(self.lateral, self.min_buffer(dx)) if self.lateral > 0 else 0.0
 
     def min_buffer(self, dx: float) -> float:
         """The narrowest band that vorticity cannot cross between two transfers: a step's three
@@ -297,16 +314,15 @@ class SolverConfig:
         if self.wake is not None:
             w = self.wake
             _require(isinstance(w, WakeConfig), "wake", w, "a WakeConfig or None")
-            _require(w.buffer >= w.min_buffer(self.dx), "wake.buffer", w.buffer,
-                     f"≥ {w.min_buffer(self.dx):.4g} (vorticity must not reach the edge between transfers)")
-            _require(w.lateral == 0 or w.lateral >= w.min_buffer(self.dx), "wake.lateral", w.lateral,
-                     f"0 or ≥ {w.min_buffer(self.dx):.4g}")
+            band, side = w.band(self.dx), w.side_band(self.dx)
+            _require(band < x1 - x0 and 2 * side < y1 - y0, "wake", w,
+                     f"transfer bands inside the domain {self.domain}")
             if self.body is not None:  # the disc the body sweeps about the pivot stays clear of the bands
-                b, (px, py) = self.body, self.motion.pivot
-                r = abs(complex(b.center[0] - px, b.center[1] - py)) + b.size
-                _require(px + r <= x1 - w.buffer and py - r >= y0 + w.lateral and py + r <= y1 - w.lateral,
-                         "wake.buffer", (w.buffer, w.lateral),
-                         f"transfer bands clear of the body (within {r:.3g} of the pivot {self.motion.pivot})")
+                r = _body_reach(self.body, self.motion.pivot) + 2 * self.dx
+                px, py = self.motion.pivot
+                _require(px + r <= x1 - band and py - r >= y0 + side and py + r <= y1 - side, "wake",
+                         (band, side), f"transfer bands (x ≥ {x1 - band:.4g}; {side:.4g} inside the lateral edges) "
+                         f"clear of the body's disc (radius {r:.3g} about the pivot {self.motion.pivot}); or wake None")
         _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")
         if self.dt is not None:
             _require(_finite(self.dt) and 0 < self.dt <= 0.1, "dt", self.dt, "0 < Δt ≤ 0.1")

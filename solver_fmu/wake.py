@@ -13,14 +13,15 @@ with U∞ plus the velocity of all vorticity (blobs and grid) on a coarse lattic
 ``ratio`` Δx, and leave beyond x_max + ``length`` or ``margin`` outside the lateral edges.
 
 How the grid sees them: the blobs' streamfunction ψ_b = G_H ∗ Γ_H (their circulation deposited
-bilinearly on the coarse lattice, G_H the lattice Green's function there: the nested-grid LGF of
-Liska & Colonius 2014 with the far level's vorticity carried by particles) is interpolated (cubic)
-to the fine nodes and added to every streamfunction the solver forms: u = U∞ + ∇×(ψ + ψ_b)ẑ is
+bilinearly on the coarse lattice, G_H the lattice Green's function there: a coarse far-wake level
+in the spirit of the multi-resolution LGF of Dorschner, Yu, Mengaldo & Colonius 2020, which extends
+the fast LGF of Liska & Colonius 2014, but with that level's vorticity carried by particles) is
+interpolated (cubic) to the fine nodes and added to every streamfunction the solver forms: u = U∞ + ∇×(ψ + ψ_b)ẑ is
 still discretely divergence-free, and the advection, the no-slip constraint and the diagnostics
 see the far wake. The blobs move and the transfer happens on the step's final field before its
 Poisson solve (``System.end_of_step``: no extra solve), and ψ_b is renewed there every step (the
-blobs' motion enters as the smooth potential acceleration it is, not as a jump). Outside the blobs ψ_b is
-harmonic; the pressure it implies (P_B = −∂φ_b/∂t = Σ_k V_k · u_k(x) for blob k moving with V_k,
+blobs' motion enters as the smooth potential acceleration it is, not as a jump). Outside the
+blobs ψ_b is harmonic; the pressure it implies (P_B = −∂φ_b/∂t = Σ_k V_k · u_k(x) for blob k moving with V_k,
 the free-space solution of the blobs' own Lamb-vector source) is :meth:`WakeBuffer.pressure`.
 """
 
@@ -97,9 +98,10 @@ class WakeBuffer:
         self._Ix_sub = self._Ix[:, self._cx].toarray()
         self._Iy_sub = self._Iy[:, self._cy].toarray()
         xn, yn = g.xn, g.yn
-        zone = (xn[:, None] >= x_max - cfg.buffer - 1e-9 * g.h) | np.zeros((1, g.ny), bool)
-        if cfg.lateral > 0:
-            zone |= (yn[None, :] <= g.y0 + cfg.lateral + 1e-9 * g.h) | (yn[None, :] >= y_max - cfg.lateral - 1e-9 * g.h)
+        band, side = cfg.band(g.h), cfg.side_band(g.h)
+        zone = (xn[:, None] >= x_max - band - 1e-9 * g.h) | np.zeros((1, g.ny), bool)
+        if side > 0:
+            zone |= (yn[None, :] <= g.y0 + side + 1e-9 * g.h) | (yn[None, :] >= y_max - side - 1e-9 * g.h)
         self.zone = zone  # (nx, ny): the nodes whose vorticity is moved into blobs
         self._zone_idx = np.flatnonzero(zone.ravel())
         gx, gy = np.meshgrid(xn, yn, indexing="ij")

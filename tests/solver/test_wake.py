@@ -117,10 +117,11 @@ def test_state_round_trip_and_errors():
     np.testing.assert_allclose(s.psi, s.wake.psi)
     with pytest.raises(StateError, match="wake buffer"):
         Solver(cfg.replace(wake=None)).set_state(np.zeros_like(s.omega), wake=blobs)
-    with pytest.raises(ConfigError, match="wake.buffer"):
-        cfg.replace(wake=WakeConfig(buffer=0.1))
-    with pytest.raises(ConfigError, match="wake.buffer"):
-        SolverConfig(domain=(-2.0, 1.6, -2.0, 2.0), crop=(-1.5, 1.0, -1.2, 1.2))  # band over the body
+    assert WakeConfig(buffer=0.1).band(0.04) == pytest.approx(0.44)  # widened on a coarse grid
+    with pytest.raises(ConfigError, match="clear of the body"):
+        SolverConfig(domain=(-2.0, 1.5, -2.0, 2.0), crop=(-1.5, 1.0, -1.2, 1.2))  # band over the body
+    with pytest.raises(ConfigError, match="wake.every"):
+        WakeConfig(every=0)
     # the presets: one definition; the paper's drops the vorticity, and old configs read as the paper's
     assert DOMAIN_PRESETS["paper"].wake is None and SolverConfig().wake == DOMAIN_PRESETS["default"].wake
     paper = SolverConfig(**DOMAIN_PRESETS["paper"].fields())

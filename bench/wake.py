@@ -3,12 +3,15 @@
     python -m bench.wake run --case pitch --domain default [--out /work/data/ref17]
     python -m bench.wake compare --out /work/data/ref17
     python -m bench.wake cost [--steps 40 --repeats 3]
+    python -m bench.wake store-ref [--out /work/data/ref17]
 
 ``run``: one case (``pitch``: the K = 0.4 pitch-up without gust; ``fig4``: ``solver_fmu.cases.FIG4``)
 on one domain option of :data:`OPTIONS`, saved as ``<case>_<option>.nc``. ``compare``: the RMS
 errors of C_L, C_D and every sensor's Cp over t ∈ [0, 6] relative to the largest magnitude of the
 reference run (``ref``), and the steady C_D at α = 0 (the first snapshot: the precursor). ``cost``:
 ms per solver step of each option at the same Δt, side by side in one process, repeated.
+``store-ref``: the reference runs' loads (t, C_L, C_D, Cp) into :data:`REF_FIXTURE`, the stored
+reference of the slow test ``tests/solver/test_wake_slow.py``.
 """
 
 from __future__ import annotations
@@ -54,6 +57,23 @@ def run(case: str, option: str, out: Path) -> None:
                       "steps": res.timings["steps"], "march_s": round(res.timings["march_s"], 1),
                       "precursor_s": round(res.timings["precursor_s"], 1), "cl_end": float(res.cl[-1]),
                       "cd0": float(res.cd[0])}), flush=True)
+
+
+#: The reference loads the slow test compares against (written by ``store-ref``).
+REF_FIXTURE = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "wake_ref17.npz"
+
+
+def store_ref(out: Path) -> None:
+    arrays = {}
+    for case in ("pitch", "fig4"):
+        ref = load_result(out / f"{case}_ref.nc")
+        for name in ("t", "cl", "cd", "cp"):
+            arrays[f"{case}_{name}"] = np.asarray(getattr(ref, name), np.float64)
+        arrays[f"{case}_config"] = np.asarray(ref.config.to_json())
+    tmp = REF_FIXTURE.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(REF_FIXTURE)
+    print(REF_FIXTURE, REF_FIXTURE.stat().st_size, "bytes")
 
 
 def rms_rel(a: np.ndarray, ref: np.ndarray) -> float:
@@ -119,12 +139,16 @@ def main(argv: list[str] | None = None) -> None:
     k.add_argument("--steps", type=int, default=40)
     k.add_argument("--repeats", type=int, default=3)
     k.add_argument("--dt", type=float, default=0.012)
+    sr = sub.add_parser("store-ref")
+    sr.add_argument("--out", type=Path, default=Path("/work/data/ref17"))
     a = p.parse_args(argv)
     if a.cmd == "run":
         a.out.mkdir(parents=True, exist_ok=True)
         run(a.case, a.option, a.out)
     elif a.cmd == "compare":
         compare(a.out)
+    elif a.cmd == "store-ref":
+        store_ref(a.out)
     else:
         cost(a.options, a.steps, a.repeats, a.dt)
 

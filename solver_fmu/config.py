@@ -196,7 +196,9 @@ class WakeConfig:
     vorticity within ``buffer`` of the domain's outflow edge x_max (and within ``lateral`` of its
     lateral edges; 0: none) becomes coarse vortex blobs on a lattice of spacing ``ratio``·Δx, which
     move with the flow and keep acting on it (their Biot–Savart streamfunction is added to the
-    grid's) until they pass x_max + ``length`` or leave ``margin`` beyond the lateral edges."""
+    grid's) until they pass x_max + ``length`` or leave ``margin`` beyond the lateral edges (fading
+    out over the last ``fade_length``). What a transfer changes in ψ near the grid (the coarse
+    lattice's quadrupole error) relaxes over ``fade_time`` instead of acting at once."""
 
     buffer: float = 0.5
     lateral: float = 0.5
@@ -204,9 +206,12 @@ class WakeConfig:
     margin: float = 2.0
     ratio: int = 8
     every: int = 3
+    fade_time: float = 0.1
+    fade_length: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("buffer", "lateral", "length", "margin"):
+        _require(_finite(self.fade_time) and self.fade_time > 0, "wake.fade_time", self.fade_time, "a time > 0")
+        for name in ("buffer", "lateral", "length", "margin", "fade_length"):
             value = getattr(self, name)
             _require(_finite(value) and value >= 0, f"wake.{name}", value, "a finite length ≥ 0")
         _require(isinstance(self.ratio, int) and 2 <= self.ratio <= 32, "wake.ratio", self.ratio,

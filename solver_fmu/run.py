@@ -46,26 +46,27 @@ def _precursor_key(pre: SolverConfig) -> str:
 RELAX_TIME = 0.6
 
 
-def _load_state(path: Path, expected: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
+def _load_state(path: Path, expected: dict) -> tuple[np.ndarray, np.ndarray, dict | None] | None:
     if not path.exists():
         return None
     try:
         with np.load(path) as data:
             if json.loads(str(data["config"])) != expected:
                 raise RestartFileError(f"{path}: stored config does not match the requested precursor")
-            wake = data["wake"].copy() if "wake" in data else None
+            wake = ({"blobs": data["wake_blobs"].copy(), "blend": data["wake_blend"].copy()}
+                    if "wake_blobs" in data else None)
             return data["omega"].copy(), data["force"].copy(), wake
     except (OSError, KeyError, ValueError) as err:
         raise RestartFileError(f"saved precursor state {path} is unreadable ({err}); delete it to recompute") from err
 
 
 def _save_state(path: Path, solver: Solver, config: SolverConfig) -> None:
-    extra = {"wake": solver.wake.state()} if solver.wake is not None else {}
+    extra = {f"wake_{k}": v for k, v in solver.wake.state().items()} if solver.wake is not None else {}
     with atomic_path(path) as tmp:
         np.savez(tmp, omega=solver.omega, force=solver.force_points, config=config.to_json(), **extra)
 
 
-def _solver_state(solver: Solver) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def _solver_state(solver: Solver) -> tuple[np.ndarray, np.ndarray, dict | None]:
     return solver.omega.copy(), solver.force_points.copy(), None if solver.wake is None else solver.wake.state()
 
 

@@ -99,7 +99,7 @@ class Solver:
         self.U = np.asarray(cfg.freestream, float)
         self.poisson = FreeSpacePoisson(g.nx, g.ny, g.h, interior=True)  # ω vanishes on the boundary ring
         # the far wake: vorticity past the domain's edge, as coarse blobs (solver_fmu.wake)
-        self.wake = WakeBuffer(cfg.wake, g, cfg.freestream) if cfg.wake is not None else None
+        self.wake = WakeBuffer(cfg.wake, g, cfg.freestream, self.poisson.solve) if cfg.wake is not None else None
         self._pressure_poisson: FreeSpacePoisson | None = None
         self._r_body = r_body
         # the Δt ladder: interval T, k steps of T/k in interval n (t = nT + jT/k); without a
@@ -189,7 +189,7 @@ class Solver:
     def streamfunction(self, omega: np.ndarray) -> np.ndarray:
         """ψ of the grid vorticity ``omega`` (free space) plus that of the far wake's blobs."""
         psi = self.poisson.solve(omega)
-        if self.wake is not None and len(self.wake.blobs):
+        if self.wake is not None:
             psi += self.wake.psi
         return psi
 
@@ -199,7 +199,7 @@ class Solver:
         self.wake.after_step(z, self.dt)
 
     def set_state(self, omega: np.ndarray, force_points: np.ndarray | None = None,
-                  wake: np.ndarray | None = None) -> None:
+                  wake: dict | np.ndarray | None = None) -> None:
         """Replace the vorticity (and the recorded surface forces, and the far wake's blobs:
         :meth:`solver_fmu.wake.WakeBuffer.state`) at the current time."""
         omega = np.array(omega, float)

@@ -28,6 +28,7 @@ the free-space solution of the blobs' own Lamb-vector source) is :meth:`WakeBuff
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import scipy.fft as sfft
@@ -35,7 +36,7 @@ import scipy.sparse as sp
 
 from .config import WakeConfig
 from .grid import Grid
-from .lgf import _fast_even, circulant_embedding, lgf_table
+from .lgf import FreeSpacePoisson, _fast_even, circulant_embedding, lgf_table
 
 #: Columns of a blob state array: x, y, Γ, V_x, V_y.
 STATE_COLUMNS = 5
@@ -71,8 +72,11 @@ def _restriction(n_fine: int, ratio: int, offset: int, n_coarse: int) -> sp.csr_
 class WakeBuffer:
     """The blobs of one solver and the coarse lattice that carries their velocity."""
 
-    def __init__(self, cfg: WakeConfig, grid: Grid, freestream: tuple[float, float]) -> None:
+    def __init__(self, cfg: WakeConfig, grid: Grid, freestream: tuple[float, float],
+                 solve: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         g = grid
+        # the fine grid's free-space Poisson solve (the solver's own; the blend needs it)
+        self._solve = solve if solve is not None else FreeSpacePoisson(g.nx, g.ny, g.h, interior=True).solve
         self.cfg, self.grid = cfg, g
         self.U = np.asarray(freestream, float)
         r = cfg.ratio
@@ -86,6 +90,9 @@ class WakeBuffer:
         self.NY = 2 * self.ky + math.ceil((y_max - g.y0) / H) + 1
         # blobs live where the lattice can carry them (two nodes inside its edges)
         self.bounds = (self.X0 + 2 * H, self.X0 + (self.NX - 3) * H, self.Y0 + 2 * H, self.Y0 + (self.NY - 3) * H)
+        # their circulation fades out over the last ``fade_length`` downstream (half the margin
+        # laterally) so that leaving the lattice is no jump
+        self._fade = (max(cfg.fade_length, H), max(0.5 * cfg.margin, H))
         self.pshape = (_fast_even(2 * self.NX - 1), _fast_even(2 * self.NY - 1))
         self.symbol = sfft.rfft2(circulant_embedding(lgf_table(self.NX, self.NY), self.pshape))
         self._Ix = _interpolation(g.nx, r, self.kx, self.NX)
@@ -112,7 +119,9 @@ class WakeBuffer:
         self.blobs = np.zeros((0, STATE_COLUMNS))
         self.steps = 0
         self.lost = 0.0  # circulation of blobs that left the lattice
-        self.psi = np.zeros((g.nx, g.ny))  # ψ_b on the fine nodes
+        self.blend = np.zeros((g.nx, g.ny))  # what the transfers changed in ψ, relaxing to zero
+        self.psi_blobs = np.zeros((g.nx, g.ny))  # the blobs' ψ on the fine nodes
+        self.psi = np.zeros((g.nx, g.ny))  # ψ_b = psi_blobs + blend: what the solver adds
 
     # -- the coarse lattice -------------------------------------------------------------------
     def _coarse_coords(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +162,18 @@ class WakeBuffer:
         return out
 
     # -- the blobs ------------------------------------------------------------------------------
+    def weights(self, xy: np.ndarray) -> np.ndarray:
+        """Fading weight of blobs at ``xy``: 1 inside, smoothly to 0 at the lattice's edges."""
+        x0, x1, y0, y1 = self.bounds
+        lx, ly = self._fade
+        a = np.clip((x1 - xy[:, 0]) / lx, 0.0, 1.0)
+        b = np.clip(np.minimum(xy[:, 1] - y0, y1 - xy[:, 1]) / ly, 0.0, 1.0)
+        return (a * a * (3 - 2 * a)) * (b * b * (3 - 2 * b))
+
+    def strengths(self) -> np.ndarray:
+        """The blobs' acting circulations Γ·w (w: :meth:`weights`)."""
+        return self.blobs[:, 2] * self.weights(self.blobs[:, :2])
+
     @property
     def circulation(self) -> float:
         return float(self.blobs[:, 2].sum())
@@ -201,48 +222,69 @@ class WakeBuffer:
             return
         g = self.grid
         grid_c = (self._Rx @ (self._Ry @ (omega * (g.h * g.h)).T).T)
-        total = self.deposit(self.blobs[:, :2], self.blobs[:, 2]) + grid_c
+        total = self.deposit(self.blobs[:, :2], self.strengths()) + grid_c
         self.blobs[:, 3:] = self.U + self._sample_velocity(self.coarse_streamfunction(total), self.blobs[:, :2])
 
     def _cull(self) -> None:
-        x0, x1, y0, y1 = self.bounds
-        b = self.blobs
-        inside = (b[:, 0] >= x0) & (b[:, 0] <= x1) & (b[:, 1] >= y0) & (b[:, 1] <= y1)
-        if not inside.all():
-            self.lost += float(b[~inside, 2].sum())
-            self.blobs = b[inside]
+        """Drop the blobs whose weight has faded to zero (no jump: they no longer act)."""
+        gone = self.weights(self.blobs[:, :2]) == 0.0
+        if gone.any():
+            self.lost += float(self.blobs[gone, 2].sum())
+            self.blobs = self.blobs[~gone]
+
+    def _blob_field(self) -> np.ndarray:
+        if len(self.blobs) == 0:
+            return np.zeros((self.grid.nx, self.grid.ny))
+        return self.fine_streamfunction(self.coarse_streamfunction(self.deposit(self.blobs[:, :2], self.strengths())))
 
     def refresh(self) -> np.ndarray:
-        """ψ_b on the fine nodes from the blobs' current positions (also kept as ``psi``)."""
-        if len(self.blobs) == 0:
-            self.psi = np.zeros((self.grid.nx, self.grid.ny))
-        else:
-            psi_c = self.coarse_streamfunction(self.deposit(self.blobs[:, :2], self.blobs[:, 2]))
-            self.psi = self.fine_streamfunction(psi_c)
+        """ψ_b = the blobs' ψ at their current positions (interpolated to the fine nodes) + the blend."""
+        self.psi_blobs = self._blob_field()
+        self.psi = self.psi_blobs + self.blend
         return self.psi
 
     def after_step(self, omega: np.ndarray, dt: float) -> bool:
         """Advance the blobs over a step of ``dt``; every ``every`` steps move the zone's vorticity
         (the step's final field, before its Poisson solve) into blobs (``omega`` changed in place:
-        returns True) and renew their velocities. ψ_b is refreshed either way."""
+        returns True) and renew their velocities. ψ_b is refreshed either way.
+
+        A transfer leaves ψ unchanged: the removed vorticity's fine ψ less what its blobs (and the
+        merge) add on the lattice — a near-field quadrupole of order (H/r)² — goes into ``blend``,
+        which relaxes to zero over ``fade_time``. Without it the no-slip constraint would meet the
+        small jump within one step and answer with a force spike (ΔC_L ≈ 0.1 in a steady state)."""
         self.steps += 1
+        decay = math.exp(-dt / self.cfg.fade_time)
         if len(self.blobs):
             self.blobs[:, :2] += dt * self.blobs[:, 3:]
+            self._cull()
         moved = self.steps % self.cfg.every == 0
+        self.blend *= decay
         if moved:
+            before = self._blob_field()
+            removed = omega * self.zone
             self.transfer(omega)
             self.update_velocities(omega)
-        self._cull()
-        self.refresh()
+            self.psi_blobs = self._blob_field()
+            self.blend += self._solve(removed) + before - self.psi_blobs
+            self.psi = self.psi_blobs + self.blend
+        else:
+            self.refresh()
         return moved
 
     # -- state and diagnostics ------------------------------------------------------------------
-    def state(self) -> np.ndarray:
-        return self.blobs.copy()
+    def state(self) -> dict[str, np.ndarray]:
+        """The far wake's state: the blobs (x, y, Γ, V_x, V_y) and the blend field."""
+        return {"blobs": self.blobs.copy(), "blend": self.blend.copy()}
 
-    def load(self, blobs: np.ndarray) -> None:
-        blobs = np.asarray(blobs, float).reshape(-1, STATE_COLUMNS)
-        self.blobs = blobs.copy()
+    def load(self, state: dict | np.ndarray) -> None:
+        """Set the state (:meth:`state`, or a blob array alone: no blend)."""
+        if isinstance(state, dict):
+            blobs, blend = state["blobs"], state.get("blend")
+        else:
+            blobs, blend = state, None
+        self.blobs = np.asarray(blobs, float).reshape(-1, STATE_COLUMNS).copy()
+        g = self.grid
+        self.blend = np.zeros((g.nx, g.ny)) if blend is None else np.array(blend, float).reshape(g.nx, g.ny)
         self._cull()
         self.refresh()
 
@@ -261,11 +303,12 @@ class WakeBuffer:
         p = xy.reshape(-1, 2)
         vel, pres = np.zeros((len(p), 2)), np.zeros(len(p))
         b = self.blobs
+        gam = self.strengths() if len(b) else np.zeros(0)
         for s in range(0, len(b), 2048):
             c = b[s : s + 2048]
             rx = p[:, 0:1] - c[None, :, 0]
             ry = p[:, 1:2] - c[None, :, 1]
-            k = c[None, :, 2] / (2 * np.pi * (rx * rx + ry * ry + (0.5 * self.H) ** 2))
+            k = gam[None, s : s + 2048] / (2 * np.pi * (rx * rx + ry * ry + (0.5 * self.H) ** 2))
             ux, uy = -k * ry, k * rx
             vel[:, 0] += ux.sum(axis=1)
             vel[:, 1] += uy.sum(axis=1)

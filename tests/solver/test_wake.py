@@ -113,7 +113,7 @@ def test_state_round_trip_and_errors():
     s = Solver(cfg)
     blobs = np.array([[2.0, 0.1, 0.3, 1.0, 0.0], [2.5, -0.1, -0.3, 1.0, 0.0]])
     s.set_state(np.zeros_like(s.omega), wake=blobs)
-    np.testing.assert_array_equal(s.wake.state(), blobs)
+    np.testing.assert_array_equal(s.wake.state()["blobs"], blobs)
     np.testing.assert_allclose(s.psi, s.wake.psi)
     with pytest.raises(StateError, match="wake buffer"):
         Solver(cfg.replace(wake=None)).set_state(np.zeros_like(s.omega), wake=blobs)

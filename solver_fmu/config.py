@@ -201,7 +201,7 @@ class WakeConfig:
     lattice's quadrupole error) relaxes over ``fade_time`` instead of acting at once."""
 
     buffer: float = 0.5
-    lateral: float = 0.5
+    lateral: float = 0.0  # lateral bands changed nothing measured (docs/wake.md)
     length: float = 12.0
     margin: float = 2.0
     ratio: int = 8
@@ -325,7 +325,8 @@ class SolverConfig:
             if self.body is not None:  # the disc the body sweeps about the pivot stays clear of the bands
                 r = _body_reach(self.body, self.motion.pivot) + 2 * self.dx
                 px, py = self.motion.pivot
-                _require(px + r <= x1 - band and py - r >= y0 + side and py + r <= y1 - side, "wake",
+                clear_y = side == 0 or (py - r >= y0 + side and py + r <= y1 - side)
+                _require(px + r <= x1 - band and clear_y, "wake",
                          (band, side), f"transfer bands (x ≥ {x1 - band:.4g}; {side:.4g} inside the lateral edges) "
                          f"clear of the body's disc (radius {r:.3g} about the pivot {self.motion.pivot}); or wake None")
         _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")

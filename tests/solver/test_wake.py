@@ -87,7 +87,7 @@ def _vortex_leaving(wake):
 
 
 def test_circulation_kept_when_the_vortex_leaves():
-    s, gamma0 = _vortex_leaving(WakeConfig())
+    s, gamma0 = _vortex_leaving(WakeConfig(lateral=0.5))
     h2 = s.grid.h ** 2
     on_grid = s.omega.sum() * h2
     assert on_grid < 0.05 * gamma0  # it has left the grid

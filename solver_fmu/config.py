@@ -194,17 +194,18 @@ def _body_reach(body: BodyConfig, pivot: tuple[float, float]) -> float:
 class WakeConfig:
     """The far-wake buffer (:mod:`solver_fmu.wake`, docs/wake.md): every ``every`` steps the
     vorticity within ``buffer`` of the domain's outflow edge x_max (and within ``lateral`` of its
-    lateral edges; 0: none) becomes coarse vortex blobs on a lattice of spacing ``ratio``·Δx, which
+    lateral edges; 0: none) becomes coarse vortex blobs on a lattice of spacing ``spacing`` (a
+    multiple ≥ 2 of Δx: :meth:`ratio`), which
     move with the flow and keep acting on it (their Biot–Savart streamfunction is added to the
     grid's) until they pass x_max + ``length`` or leave ``margin`` beyond the lateral edges (fading
     out over the last ``fade_length``). What a transfer changes in ψ near the grid (the coarse
     lattice's quadrupole error) relaxes over ``fade_time`` instead of acting at once."""
 
     buffer: float = 0.5
-    lateral: float = 0.0  # lateral bands changed nothing measured (docs/wake.md)
+    lateral: float = 0.5  # the Fig. 4 gust's vortex leaves through y = −2 (docs/wake.md)
     length: float = 12.0
     margin: float = 2.0
-    ratio: int = 8
+    spacing: float = 0.16
     every: int = 3
     fade_time: float = 0.1
     fade_length: float = 2.0
@@ -214,10 +215,14 @@ class WakeConfig:
         for name in ("buffer", "lateral", "length", "margin", "fade_length"):
             value = getattr(self, name)
             _require(_finite(value) and value >= 0, f"wake.{name}", value, "a finite length ≥ 0")
-        _require(isinstance(self.ratio, int) and 2 <= self.ratio <= 32, "wake.ratio", self.ratio,
-                 "an integer coarse-lattice ratio in [2, 32]")
+        _require(_finite(self.spacing) and 0 < self.spacing <= 1.0, "wake.spacing", self.spacing,
+                 "a coarse-lattice spacing in (0, 1] chords")
         _require(isinstance(self.every, int) and 1 <= self.every <= 50, "wake.every", self.every,
                  "an integer number of steps in [1, 50]")
+
+    def ratio(self, dx: float) -> int:
+        """Coarse lattice spacing in fine cells: ``spacing``/Δx rounded, at least 2."""
+        return max(2, round(self.spacing / dx))
 
     def band(self, dx: float) -> float:
         """Width of the outflow band at grid spacing ``dx``: ``buffer``, widened to
@@ -319,16 +324,13 @@ class SolverConfig:
         if self.wake is not None:
             w = self.wake
             _require(isinstance(w, WakeConfig), "wake", w, "a WakeConfig or None")
-            band, side = w.band(self.dx), w.side_band(self.dx)
-            _require(band < x1 - x0 and 2 * side < y1 - y0, "wake", w,
-                     f"transfer bands inside the domain {self.domain}")
-            if self.body is not None:  # the disc the body sweeps about the pivot stays clear of the bands
+            band, side = self.wake_bands
+            _require(band < x1 - x0, "wake", w, f"an outflow band inside the domain {self.domain}")
+            if self.body is not None:  # the disc the body sweeps about the pivot stays clear of the band
                 r = _body_reach(self.body, self.motion.pivot) + 2 * self.dx
-                px, py = self.motion.pivot
-                clear_y = side == 0 or (py - r >= y0 + side and py + r <= y1 - side)
-                _require(px + r <= x1 - band and clear_y, "wake",
-                         (band, side), f"transfer bands (x ≥ {x1 - band:.4g}; {side:.4g} inside the lateral edges) "
-                         f"clear of the body's disc (radius {r:.3g} about the pivot {self.motion.pivot}); or wake None")
+                _require(self.motion.pivot[0] + r <= x1 - band, "wake", (band, side),
+                         f"an outflow band (x ≥ {x1 - band:.4g}) clear of the body's disc (radius {r:.3g} about "
+                         f"the pivot {self.motion.pivot}); or wake None")
         _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")
         if self.dt is not None:
             _require(_finite(self.dt) and 0 < self.dt <= 0.1, "dt", self.dt, "0 < Δt ≤ 0.1")
@@ -370,6 +372,26 @@ class SolverConfig:
                      (g.sigma_x, g.sigma_y), f"gust widths resolved by the grid (≥ Δx = {self.dx})")
 
     # -- derived quantities -------------------------------------------------------------------
+    @property
+    def wake_bands(self) -> tuple[float, float]:
+        """(outflow band, lateral band) widths of the wake buffer on this grid ((0, 0) without one).
+        The lateral bands are left out where they would reach the disc the body sweeps (small
+        test domains): there only the outflow band transfers."""
+        if self.wake is None:
+            return 0.0, 0.0
+        band, side = self.wake.band(self.dx), self.wake.side_band(self.dx)
+        x0, x1, y0, y1 = self.domain
+        if side > 0:
+            if self.body is not None:
+                r = _body_reach(self.body, self.motion.pivot) + 2 * self.dx
+                py = self.motion.pivot[1]
+                lo, hi = py - r, py + r
+            else:
+                lo = hi = 0.5 * (y0 + y1)
+            if lo < y0 + side or hi > y1 - side:
+                side = 0.0
+        return band, side
+
     @property
     def nu(self) -> float:
         """ν = U c/Re with U = |U∞| (or 1 for fluid at rest) and c the body size."""

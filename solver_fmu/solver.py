@@ -99,7 +99,8 @@ class Solver:
         self.U = np.asarray(cfg.freestream, float)
         self.poisson = FreeSpacePoisson(g.nx, g.ny, g.h, interior=True)  # ω vanishes on the boundary ring
         # the far wake: vorticity past the domain's edge, as coarse blobs (solver_fmu.wake)
-        self.wake = WakeBuffer(cfg.wake, g, cfg.freestream, self.poisson.solve) if cfg.wake is not None else None
+        self.wake = (WakeBuffer(cfg.wake, g, cfg.freestream, self.poisson.solve, cfg.wake_bands)
+                     if cfg.wake is not None else None)
         self._pressure_poisson: FreeSpacePoisson | None = None
         self._r_body = r_body
         # the Δt ladder: interval T, k steps of T/k in interval n (t = nT + jT/k); without a

@@ -10,7 +10,7 @@ What: every ``every`` steps the grid vorticity in the bands inside the outflow e
 circulation ω Δx² becomes a blob at the node, and all blobs are merged per coarse cell and sign
 (sum of Γ, Γ-weighted centroid: circulation and first moment of each sign kept exactly). Blobs move
 with U∞ plus the velocity of all vorticity (blobs and grid) on a coarse lattice of spacing H =
-``ratio`` Δx, and leave beyond x_max + ``length`` or ``margin`` outside the lateral edges.
+``spacing`` (a multiple of Δx), and leave beyond x_max + ``length`` or ``margin`` outside the lateral edges.
 
 How the grid sees them: the blobs' streamfunction ψ_b = G_H ∗ Γ_H (their circulation deposited
 bilinearly on the coarse lattice, G_H the lattice Green's function there: a coarse far-wake level
@@ -73,13 +73,14 @@ class WakeBuffer:
     """The blobs of one solver and the coarse lattice that carries their velocity."""
 
     def __init__(self, cfg: WakeConfig, grid: Grid, freestream: tuple[float, float],
-                 solve: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+                 solve: Callable[[np.ndarray], np.ndarray] | None = None,
+                 bands: tuple[float, float] | None = None) -> None:
         g = grid
         # the fine grid's free-space Poisson solve (the solver's own; the blend needs it)
         self._solve = solve if solve is not None else FreeSpacePoisson(g.nx, g.ny, g.h, interior=True).solve
         self.cfg, self.grid = cfg, g
         self.U = np.asarray(freestream, float)
-        r = cfg.ratio
+        r = cfg.ratio(g.h)
         self.H = H = r * g.h
         x_max, y_max = g.x0 + (g.nx - 1) * g.h, g.y0 + (g.ny - 1) * g.h
         # lattice nodes X0 + I H; fine node (i, j) is coarse (kx + i/r, ky + j/r)
@@ -105,7 +106,7 @@ class WakeBuffer:
         self._Ix_sub = self._Ix[:, self._cx].toarray()
         self._Iy_sub = self._Iy[:, self._cy].toarray()
         xn, yn = g.xn, g.yn
-        band, side = cfg.band(g.h), cfg.side_band(g.h)
+        band, side = bands if bands is not None else (cfg.band(g.h), cfg.side_band(g.h))
         zone = (xn[:, None] >= x_max - band - 1e-9 * g.h) | np.zeros((1, g.ny), bool)
         if side > 0:
             zone |= (yn[None, :] <= g.y0 + side + 1e-9 * g.h) | (yn[None, :] >= y_max - side - 1e-9 * g.h)

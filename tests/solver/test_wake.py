@@ -120,6 +120,9 @@ def test_state_round_trip_and_errors():
     assert WakeConfig(buffer=0.1).band(0.04) == pytest.approx(0.44)  # widened on a coarse grid
     with pytest.raises(ConfigError, match="clear of the body"):
         SolverConfig(domain=(-2.0, 1.5, -2.0, 2.0), crop=(-1.5, 1.0, -1.2, 1.2))  # band over the body
+    # lateral bands only where they are clear of the body: a narrow test domain keeps the outflow band
+    assert SolverConfig().wake_bands == (0.5, 0.5)
+    assert SolverConfig(dx=0.04, domain=(-1.2, 2.4, -0.9, 0.9), crop=(-1.0, 1.5, -0.7, 0.7)).wake_bands == (0.5, 0.0)
     with pytest.raises(ConfigError, match="wake.every"):
         WakeConfig(every=0)
     # the presets: one definition; the paper's drops the vorticity, and old configs read as the paper's

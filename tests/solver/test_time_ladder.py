@@ -13,7 +13,9 @@ from solver_fmu.run import simulate
 from solver_fmu.solver import Solver
 from solver_fmu.timestep import TimeStepLadder, body_radius, time_step
 
-COARSE = dict(dx=0.04, domain=(-1.2, 2.4, -0.9, 0.9), crop=(-1.0, 2.2, -0.7, 0.7))
+# wake None: these tests are of the Δt ladder; in this domain (0.9 chords of wake) the far-wake buffer's
+# transfers alone move the steady C_D by 7e-4 and Cp by 4e-3 (docs/wake.md), above their 5e-4
+COARSE = dict(dx=0.04, domain=(-1.2, 2.4, -0.9, 0.9), crop=(-1.0, 2.2, -0.7, 0.7), wake=None)
 GUST = GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, x0=-0.6, y0=-0.1, t0=0.5)
 
 

@@ -108,24 +108,29 @@ def compare(out: Path, window: float = 6.0) -> None:
                               for k, v in row.items()}), flush=True)
 
 
-def cost(options: list[str], steps: int, repeats: int, dt: float) -> None:
+def cost(options: list[str], steps: int, repeats: int, dt: float, t_start: float) -> None:
+    """ms per step (wall and CPU time of this process) of each option at the same Δt, from the
+    steady start advanced to ``t_start`` (1.0 + 4Δt: into the ramp, where the Schur solves iterate)."""
     solvers = {}
     for opt in options:
         s = Solver(case_config("pitch", opt).replace(dt=dt))
         start_state(s)
-        s.advance(1.0 + 4 * dt)  # into the ramp: the Schur solves iterate as in a moving case
+        s.advance(t_start)
         solvers[opt] = s
-    times: dict[str, list[float]] = {o: [] for o in options}
+    wall: dict[str, list[float]] = {o: [] for o in options}
+    cpu: dict[str, list[float]] = {o: [] for o in options}
     for _ in range(repeats):
         for opt, s in solvers.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(steps):
                 s.step()
-            times[opt].append(1e3 * (time.perf_counter() - t0) / steps)
-    base = min(times[options[0]])
+            wall[opt].append(1e3 * (time.perf_counter() - t0) / steps)
+            cpu[opt].append(1e3 * (time.process_time() - c0) / steps)
+    base_w, base_c = min(wall[options[0]]), min(cpu[options[0]])
     for opt in options:
-        print(json.dumps({"option": opt, "ms_per_step": [round(v, 2) for v in times[opt]],
-                          "best": round(min(times[opt]), 2), "ratio": round(min(times[opt]) / base, 3)}), flush=True)
+        print(json.dumps({"option": opt, "wall_ms": [round(v, 2) for v in wall[opt]],
+                          "cpu_ms": [round(v, 2) for v in cpu[opt]], "ratio_wall": round(min(wall[opt]) / base_w, 3),
+                          "ratio_cpu": round(min(cpu[opt]) / base_c, 3)}), flush=True)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -142,6 +147,7 @@ def main(argv: list[str] | None = None) -> None:
     k.add_argument("--steps", type=int, default=40)
     k.add_argument("--repeats", type=int, default=3)
     k.add_argument("--dt", type=float, default=0.012)
+    k.add_argument("--t-start", type=float, default=1.048)
     sr = sub.add_parser("store-ref")
     sr.add_argument("--out", type=Path, default=Path("/work/data/ref17"))
     a = p.parse_args(argv)
@@ -153,7 +159,7 @@ def main(argv: list[str] | None = None) -> None:
     elif a.cmd == "store-ref":
         store_ref(a.out)
     else:
-        cost(a.options, a.steps, a.repeats, a.dt)
+        cost(a.options, a.steps, a.repeats, a.dt, a.t_start)
 
 
 if __name__ == "__main__":

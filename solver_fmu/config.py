@@ -331,6 +331,13 @@ class SolverConfig:
                 _require(self.motion.pivot[0] + r <= x1 - band, "wake", (band, side),
                          f"an outflow band (x ≥ {x1 - band:.4g}) clear of the body's disc (radius {r:.3g} about "
                          f"the pivot {self.motion.pivot}); or wake None")
+            if self.gust is not None:  # the gust's forcing acts on grid vorticity, not on blobs
+                g = self.gust
+                _require(g.x0 + 3 * g.sigma_x <= x1 - band and (side == 0 or (
+                    g.y0 - 3 * g.sigma_y >= y0 + side and g.y0 + 3 * g.sigma_y <= y1 - side)),
+                    "gust.y0" if side else "gust.x0", (g.x0, g.y0),
+                    f"a gust (centre ± 3σ) clear of the wake buffer's transfer bands (x ≥ {x1 - band:.4g}"
+                    + (f", y within {y0 + side:.4g} … {y1 - side:.4g})" if side else ")"))
         _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")
         if self.dt is not None:
             _require(_finite(self.dt) and 0 < self.dt <= 0.1, "dt", self.dt, "0 < Δt ≤ 0.1")

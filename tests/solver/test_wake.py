@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from solver_fmu.config import DOMAIN_PRESETS, MotionConfig, SolverConfig, WakeConfig
+from solver_fmu.config import DOMAIN_PRESETS, GustConfig, MotionConfig, SolverConfig, WakeConfig
 from solver_fmu.errors import ConfigError, StateError
 from solver_fmu.grid import Grid
 from solver_fmu.solver import Solver
@@ -123,6 +123,8 @@ def test_state_round_trip_and_errors():
     # lateral bands only where they are clear of the body: a narrow test domain keeps the outflow band
     assert SolverConfig().wake_bands == (0.5, 0.5)
     assert SolverConfig(dx=0.04, domain=(-1.2, 2.4, -0.9, 0.9), crop=(-1.0, 1.5, -0.7, 0.7)).wake_bands == (0.5, 0.0)
+    with pytest.raises(ConfigError, match="gust.y0"):
+        SolverConfig(gust=GustConfig(y0=1.6))  # its forcing inside the lateral band
     with pytest.raises(ConfigError, match="wake.every"):
         WakeConfig(every=0)
     # the presets: one definition; the paper's drops the vorticity, and old configs read as the paper's

@@ -1,6 +1,6 @@
 """Issue 17 §1: how the outflow edge of the vorticity domain changes the loads (docs/wake.md).
 
-    python -m bench.wake run --case pitch --domain default [--out /work/data/ref17]
+    python -m bench.wake run --case pitch --option default [--out /work/data/ref17]
     python -m bench.wake compare --out /work/data/ref17
     python -m bench.wake cost [--steps 40 --repeats 3]
     python -m bench.wake store-ref [--out /work/data/ref17]

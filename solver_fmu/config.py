@@ -182,6 +182,91 @@ class GustConfig:
         _require(abs(self.Dx) <= 20 and abs(self.Dy) <= 20, "gust.Dy", self.Dy, "|D| ≤ 20")
 
 
+def _body_reach(body: BodyConfig, pivot: tuple[float, float]) -> float:
+    """Radius about ``pivot`` of a disc that holds the body at every angle."""
+    cx, cy = body.center[0] - pivot[0], body.center[1] - pivot[1]
+    if body.kind is BodyKind.NACA0012:  # leading edge at the centre, chord along x
+        return max(math.hypot(cx, cy), math.hypot(cx + body.size, cy)) + 0.1 * body.size
+    return math.hypot(cx, cy) + 0.5 * body.size
+
+
+@dataclass(frozen=True)
+class WakeConfig:
+    """The far-wake buffer (:mod:`solver_fmu.wake`, docs/wake.md): every ``every`` steps the
+    vorticity within ``buffer`` of the domain's outflow edge x_max (and within ``lateral`` of its
+    lateral edges; 0: none) becomes coarse vortex blobs on a lattice of spacing ``spacing`` (a
+    multiple ≥ 2 of Δx: :meth:`ratio`), which
+    move with the flow and keep acting on it (their Biot–Savart streamfunction is added to the
+    grid's) until they pass x_max + ``length`` or leave ``margin`` beyond the lateral edges (fading
+    out over the last ``fade_length``). What a transfer changes in ψ near the grid (the coarse
+    lattice's quadrupole error) relaxes over ``fade_time`` instead of acting at once."""
+
+    buffer: float = 0.5
+    lateral: float = 0.5  # the Fig. 4 gust's vortex leaves through y = −2 (docs/wake.md)
+    length: float = 12.0
+    margin: float = 2.0
+    spacing: float = 0.16
+    every: int = 3
+    fade_time: float = 0.1
+    fade_length: float = 2.0
+
+    def __post_init__(self) -> None:
+        _require(_finite(self.fade_time) and self.fade_time > 0, "wake.fade_time", self.fade_time, "a time > 0")
+        for name in ("buffer", "lateral", "length", "margin", "fade_length"):
+            value = getattr(self, name)
+            _require(_finite(value) and value >= 0, f"wake.{name}", value, "a finite length ≥ 0")
+        _require(_finite(self.spacing) and 0 < self.spacing <= 1.0, "wake.spacing", self.spacing,
+                 "a coarse-lattice spacing in (0, 1] chords")
+        _require(isinstance(self.every, int) and 1 <= self.every <= 50, "wake.every", self.every,
+                 "an integer number of steps in [1, 50]")
+
+    def ratio(self, dx: float) -> int:
+        """Coarse lattice spacing in fine cells: ``spacing``/Δx rounded, at least 2."""
+        return max(2, round(self.spacing / dx))
+
+    def band(self, dx: float) -> float:
+        """Width of the outflow band at grid spacing ``dx``: ``buffer``, widened to
+        :meth:`min_buffer` on coarse grids."""
+        return max(self.buffer, self.min_buffer(dx))
+
+    def side_band(self, dx: float) -> float:
+        """Width of the lateral bands (0: none)."""
+        return max(self.lateral, self.min_buffer(dx)) if self.lateral > 0 else 0.0
+
+    def min_buffer(self, dx: float) -> float:
+        """The narrowest band that vorticity cannot cross between two transfers: a step's three
+        explicit stages widen a field's support by up to 3 cells (the cut the transfer leaves is
+        sharp), for ``every`` steps, plus 2 cells."""
+        return (3 * self.every + 2) * dx
+
+
+#: The wake buffer of the default setup.
+DEFAULT_WAKE = WakeConfig()
+
+
+@dataclass(frozen=True)
+class DomainPreset:
+    """A named vorticity domain and what happens at its edge (``wake`` None: vorticity dropped)."""
+
+    name: str
+    description: str
+    domain: tuple[float, float, float, float]
+    wake: WakeConfig | None
+
+    def fields(self) -> dict:
+        """The SolverConfig fields of the preset."""
+        return {"domain": self.domain, "wake": self.wake}
+
+
+#: name → preset. ``paper``: the paper's (−2, 4) × (−2, 2), vorticity dropped at the edge (for
+#: reproduction); ``default``: the same grid with the far-wake buffer (issue 17, docs/wake.md).
+DOMAIN_PRESETS: dict[str, DomainPreset] = {p.name: p for p in (
+    DomainPreset("paper", "the paper's domain; vorticity leaving it is dropped", PAPER_DOMAIN, None),
+    DomainPreset("default", "the paper's grid; vorticity leaving it kept as coarse vortex blobs (far-wake buffer)",
+                 PAPER_DOMAIN, DEFAULT_WAKE),
+)}
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """One flow case. Defaults: the paper's NACA 0012 at Re = 100, Δx = 0.02, a K = 0.125 ramp,
@@ -189,7 +274,9 @@ class SolverConfig:
 
     ``domain`` is the vorticity-carrying region (x_min, x_max, y_min, y_max) of the inertial
     grid; the velocity is that of an unbounded fluid (lattice Green's function), so nothing
-    confines the flow at its edge: vorticity that leaves it is dropped.
+    confines the flow at its edge. ``wake``: vorticity that reaches the edge is kept as coarse
+    vortex blobs that go on acting on the flow (:class:`WakeConfig`); None drops it (the paper).
+    Named pairs of the two: :data:`DOMAIN_PRESETS`.
     ``dt`` None picks the step: with ``store_interval``, per storage interval Δt = interval/k from
     the measured flow speed, the known gust forcing and the accuracy cap a = νΔt/Δx² ≤ ``fourier``
     (:class:`solver_fmu.timestep.TimeStepLadder`); without, the constant rule Δt = min(fourier·Δx²/ν,
@@ -200,6 +287,7 @@ class SolverConfig:
     reynolds: float = 100.0
     dx: float = 0.02
     domain: tuple[float, float, float, float] = PAPER_DOMAIN
+    wake: WakeConfig | None = DEFAULT_WAKE  # None: vorticity leaving the domain is dropped (the paper)
     crop: tuple[float, float, float, float] = PAPER_CROP
     body: BodyConfig | None = field(default_factory=BodyConfig)  # None: free flow (verification)
     motion: MotionConfig = field(default_factory=MotionConfig)
@@ -233,6 +321,23 @@ class SolverConfig:
         c0, c1, d0, d1 = self.crop
         _require(c1 > c0 and d1 > d0 and c0 >= x0 and c1 <= x1 and d0 >= y0 and d1 <= y1,
                  "crop", self.crop, f"a window inside the domain {self.domain}")
+        if self.wake is not None:
+            w = self.wake
+            _require(isinstance(w, WakeConfig), "wake", w, "a WakeConfig or None")
+            band, side = self.wake_bands
+            _require(band < x1 - x0, "wake", w, f"an outflow band inside the domain {self.domain}")
+            if self.body is not None:  # the disc the body sweeps about the pivot stays clear of the band
+                r = _body_reach(self.body, self.motion.pivot) + 2 * self.dx
+                _require(self.motion.pivot[0] + r <= x1 - band, "wake", (band, side),
+                         f"an outflow band (x ≥ {x1 - band:.4g}) clear of the body's disc (radius {r:.3g} about "
+                         f"the pivot {self.motion.pivot}); or wake None")
+            if self.gust is not None:  # the gust's forcing acts on grid vorticity, not on blobs
+                g = self.gust
+                _require(g.x0 + 3 * g.sigma_x <= x1 - band and (side == 0 or (
+                    g.y0 - 3 * g.sigma_y >= y0 + side and g.y0 + 3 * g.sigma_y <= y1 - side)),
+                    "gust.y0" if side else "gust.x0", (g.x0, g.y0),
+                    f"a gust (centre ± 3σ) clear of the wake buffer's transfer bands (x ≥ {x1 - band:.4g}"
+                    + (f", y within {y0 + side:.4g} … {y1 - side:.4g})" if side else ")"))
         _require(_finite(self.t_final) and self.t_final > 0, "t_final", self.t_final, "> 0")
         if self.dt is not None:
             _require(_finite(self.dt) and 0 < self.dt <= 0.1, "dt", self.dt, "0 < Δt ≤ 0.1")
@@ -275,6 +380,26 @@ class SolverConfig:
 
     # -- derived quantities -------------------------------------------------------------------
     @property
+    def wake_bands(self) -> tuple[float, float]:
+        """(outflow band, lateral band) widths of the wake buffer on this grid ((0, 0) without one).
+        The lateral bands are left out where they would reach the disc the body sweeps (small
+        test domains): there only the outflow band transfers."""
+        if self.wake is None:
+            return 0.0, 0.0
+        band, side = self.wake.band(self.dx), self.wake.side_band(self.dx)
+        x0, x1, y0, y1 = self.domain
+        if side > 0:
+            if self.body is not None:
+                r = _body_reach(self.body, self.motion.pivot) + 2 * self.dx
+                py = self.motion.pivot[1]
+                lo, hi = py - r, py + r
+            else:
+                lo = hi = 0.5 * (y0 + y1)
+            if lo < y0 + side or hi > y1 - side:
+                side = 0.0
+        return band, side
+
+    @property
     def nu(self) -> float:
         """ν = U c/Re with U = |U∞| (or 1 for fluid at rest) and c the body size."""
         size = 1.0 if self.body is None else self.body.size
@@ -293,7 +418,10 @@ class SolverConfig:
                 return [conv(v) for v in obj]
             return obj
 
-        return conv(self)  # type: ignore[return-value]
+        out = conv(self)
+        if out["wake"] is None:  # a config without the buffer reads (and hashes) as it did before it existed
+            del out["wake"]
+        return out  # type: ignore[return-value]
 
     @classmethod
     def from_dict(cls, data: dict) -> SolverConfig:
@@ -304,6 +432,10 @@ class SolverConfig:
             data["motion"] = MotionConfig(**data["motion"])
         if data.get("gust") is not None and isinstance(data["gust"], dict):
             data["gust"] = GustConfig(**data["gust"])
+        if "wake" not in data:
+            data["wake"] = None  # written before the wake buffer existed: the edge dropped vorticity
+        elif isinstance(data["wake"], dict):
+            data["wake"] = WakeConfig(**data["wake"])
         return cls(**data)
 
     def to_json(self) -> str:

@@ -31,10 +31,10 @@ from solver_fmu.solver import Solver
 
 #: option → SolverConfig overrides
 OPTIONS: dict[str, dict] = {
-    "default": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": None},  # the old default: the paper's domain
+    "default": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": None},  # the default today: the paper's domain
     "x8": {"domain": (-2.0, 8.0, -2.0, 2.0), "wake": None},
     "ref": {"domain": (-2.0, 16.0, -4.0, 4.0), "wake": None},
-    "buffer": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": WakeConfig(lateral=0.5)},  # the new default
+    "buffer": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": WakeConfig(lateral=0.5)},  # preset "buffer"
     "buffer-x": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": WakeConfig(lateral=0.0)},  # outflow band only
     # the same at a fixed Δt = 0.0024 (the gust's step throughout): the case's sensitivity to Δt
     "buffer-x-dt": {"domain": (-2.0, 4.0, -2.0, 2.0), "wake": WakeConfig(lateral=0.0), "dt": 0.0024},

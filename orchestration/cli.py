@@ -24,6 +24,9 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--dx", type=float, help="grid spacing Δx/c (default 0.02)")
     g.add_argument("--domain", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
                    help="vorticity domain (default -2 4 -2 2)")
+    g.add_argument("--wake", choices=["drop", "buffer"],
+                   help="vorticity reaching the domain edge: 'drop' (the paper's; default today) or 'buffer' "
+                        "(kept as coarse vortex blobs that go on acting on the flow: docs/wake.md)")
     g.add_argument("--crop", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
                    help="recorded vorticity window (default -1.5 3.3 -1.2 1.2); must lie inside the domain")
     g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")
@@ -72,7 +75,7 @@ def build_config(args: argparse.Namespace):
     import numpy as np
 
     from solver_fmu.cases import CASES, PAPER_STORE_INTERVAL
-    from solver_fmu.config import BodyConfig, GustConfig, SolverConfig
+    from solver_fmu.config import DOMAIN_PRESETS, BodyConfig, GustConfig, SolverConfig
     from solver_fmu.errors import ConfigError
 
     def pick(**kw):
@@ -116,6 +119,7 @@ def build_config(args: argparse.Namespace):
         cfg = cfg.replace(store_interval=PAPER_STORE_INTERVAL)
     return cfg.replace(body=body, motion=motion, gust=gust, **pick(
         reynolds=args.re, dx=args.dx, domain=tuple(args.domain) if args.domain else None,
+        wake=None if args.wake in (None, "drop") else DOMAIN_PRESETS["buffer"].wake,
         crop=tuple(args.crop) if args.crop else None, t_final=args.t_final,
         dt=args.dt, cfl=args.cfl, store_every=args.store_every, store_interval=args.store_interval,
         max_snapshots=args.max_snapshots, start=args.start, precursor_time=args.precursor_time))

@@ -240,7 +240,8 @@ class WakeConfig:
         return (3 * self.every + 2) * dx
 
 
-#: The wake buffer of the default setup.
+#: The far-wake buffer's settings (issue 17: the preset ``buffer``; it becomes the default setup
+#: together with the dataset regeneration and retraining it requires — docs/wake.md).
 DEFAULT_WAKE = WakeConfig()
 
 
@@ -258,11 +259,12 @@ class DomainPreset:
         return {"domain": self.domain, "wake": self.wake}
 
 
-#: name → preset. ``paper``: the paper's (−2, 4) × (−2, 2), vorticity dropped at the edge (for
-#: reproduction); ``default``: the same grid with the far-wake buffer (issue 17, docs/wake.md).
+#: name → preset. ``paper``: the paper's (−2, 4) × (−2, 2), vorticity dropped at the edge (the
+#: setup of the shipped model's data, and SolverConfig's default until the data is regenerated);
+#: ``buffer``: the same grid with the far-wake buffer (issue 17, docs/wake.md).
 DOMAIN_PRESETS: dict[str, DomainPreset] = {p.name: p for p in (
     DomainPreset("paper", "the paper's domain; vorticity leaving it is dropped", PAPER_DOMAIN, None),
-    DomainPreset("default", "the paper's grid; vorticity leaving it kept as coarse vortex blobs (far-wake buffer)",
+    DomainPreset("buffer", "the paper's grid; vorticity leaving it kept as coarse vortex blobs (far-wake buffer)",
                  PAPER_DOMAIN, DEFAULT_WAKE),
 )}
 
@@ -287,7 +289,7 @@ class SolverConfig:
     reynolds: float = 100.0
     dx: float = 0.02
     domain: tuple[float, float, float, float] = PAPER_DOMAIN
-    wake: WakeConfig | None = DEFAULT_WAKE  # None: vorticity leaving the domain is dropped (the paper)
+    wake: WakeConfig | None = None  # None: vorticity leaving the domain is dropped (the paper); DEFAULT_WAKE: buffer
     crop: tuple[float, float, float, float] = PAPER_CROP
     body: BodyConfig | None = field(default_factory=BodyConfig)  # None: free flow (verification)
     motion: MotionConfig = field(default_factory=MotionConfig)

@@ -168,3 +168,14 @@ def test_cli_named_cases_come_from_the_one_table():
     assert build_config(make_parser().parse_args(["simulate", "--case", "fig4", "--no-gust"])).gust is None
     every = build_config(make_parser().parse_args(["simulate", "--case", "fig4", "--store-every", "5"]))
     assert (every.store_every, every.store_interval) == (5, None) and FIG4().store_interval == 0.024
+
+
+def test_cli_wake_option_picks_the_preset():
+    from orchestration.cli import build_config, make_parser
+    from solver_fmu.config import DOMAIN_PRESETS
+
+    def cfg(*extra):
+        return build_config(make_parser().parse_args(["simulate", "--case", "fig4", *extra]))
+
+    assert cfg().wake is None and cfg("--wake", "drop").wake is None
+    assert cfg("--wake", "buffer").wake == DOMAIN_PRESETS["buffer"].wake is not None

@@ -109,7 +109,7 @@ def test_circulation_kept_when_the_vortex_leaves():
 
 def test_state_round_trip_and_errors():
     cfg = SolverConfig(body=None, dx=0.04, domain=(-1.0, 1.5, -1.0, 1.0), crop=(-0.5, 1.0, -0.5, 0.5),
-                       motion=MotionConfig(kind="fixed"), start="rest", dt=0.02, t_final=1.0)
+                       motion=MotionConfig(kind="fixed"), start="rest", dt=0.02, t_final=1.0, wake=WakeConfig())
     s = Solver(cfg)
     blobs = np.array([[2.0, 0.1, 0.3, 1.0, 0.0], [2.5, -0.1, -0.3, 1.0, 0.0]])
     s.set_state(np.zeros_like(s.omega), wake=blobs)
@@ -119,16 +119,19 @@ def test_state_round_trip_and_errors():
         Solver(cfg.replace(wake=None)).set_state(np.zeros_like(s.omega), wake=blobs)
     assert WakeConfig(buffer=0.1).band(0.04) == pytest.approx(0.44)  # widened on a coarse grid
     with pytest.raises(ConfigError, match="clear of the body"):
-        SolverConfig(domain=(-2.0, 1.5, -2.0, 2.0), crop=(-1.5, 1.0, -1.2, 1.2))  # band over the body
+        SolverConfig(domain=(-2.0, 1.5, -2.0, 2.0), crop=(-1.5, 1.0, -1.2, 1.2), wake=WakeConfig())  # over the body
     # lateral bands only where they are clear of the body: a narrow test domain keeps the outflow band
-    assert SolverConfig().wake_bands == (0.5, 0.5)
-    assert SolverConfig(dx=0.04, domain=(-1.2, 2.4, -0.9, 0.9), crop=(-1.0, 1.5, -0.7, 0.7)).wake_bands == (0.5, 0.0)
+    buffer = DOMAIN_PRESETS["buffer"].fields()
+    assert SolverConfig(**buffer).wake_bands == (0.5, 0.5)
+    assert SolverConfig(dx=0.04, domain=(-1.2, 2.4, -0.9, 0.9), crop=(-1.0, 1.5, -0.7, 0.7),
+                        wake=WakeConfig()).wake_bands == (0.5, 0.0)
     with pytest.raises(ConfigError, match="gust.y0"):
-        SolverConfig(gust=GustConfig(y0=1.6))  # its forcing inside the lateral band
+        SolverConfig(gust=GustConfig(y0=1.6), **buffer)  # its forcing inside the lateral band
     with pytest.raises(ConfigError, match="wake.every"):
         WakeConfig(every=0)
     # the presets: one definition; the paper's drops the vorticity, and old configs read as the paper's
-    assert DOMAIN_PRESETS["paper"].wake is None and SolverConfig().wake == DOMAIN_PRESETS["default"].wake
+    assert DOMAIN_PRESETS["paper"].wake is None and DOMAIN_PRESETS["buffer"].wake == WakeConfig()
+    assert SolverConfig().wake is None  # the default stays the paper's until the data is regenerated
     paper = SolverConfig(**DOMAIN_PRESETS["paper"].fields())
     assert "wake" not in paper.to_dict() and SolverConfig.from_dict(paper.to_dict()) == paper
     assert SolverConfig.from_dict(SolverConfig().to_dict()) == SolverConfig()

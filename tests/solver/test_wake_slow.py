@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bench.wake import REF_FIXTURE, case_config, rms_rel
-from solver_fmu.config import DOMAIN_PRESETS, SolverConfig
+from solver_fmu.config import DEFAULT_WAKE, DOMAIN_PRESETS, SolverConfig
 from solver_fmu.run import simulate
 
 
@@ -21,10 +21,10 @@ def errors(case: str) -> dict[str, float]:
     with np.load(REF_FIXTURE) as f:
         ref = {k: f[f"{case}_{k}"] for k in ("t", "cl", "cd", "cp")}
         ref_cfg = SolverConfig.from_dict(json.loads(str(f[f"{case}_config"])))
-    default = DOMAIN_PRESETS["default"].fields()
+    default = DOMAIN_PRESETS["buffer"].fields()
     cfg = case_config(case, "ref").replace(**default)
     assert cfg == ref_cfg.replace(**default)  # the reference's case, on the default domain
-    assert cfg.wake == SolverConfig().wake and cfg.domain == SolverConfig().domain
+    assert cfg.wake == DEFAULT_WAKE and cfg.domain == SolverConfig().domain
     res = simulate(cfg)
     n = min(len(res.t), len(ref["t"]))
     np.testing.assert_allclose(res.t[:n], ref["t"][:n], atol=1e-9)

@@ -38,7 +38,7 @@ def errors(case: str) -> dict[str, float]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", ["pitch", "fig4"])
-def test_default_setup_loads_follow_the_reference_domain(case):
+def test_buffer_preset_loads_follow_the_reference_domain(case):
     e = errors(case)
     assert e["cl"] < 0.01 and e["cd"] < 0.01, e
     assert e["cd_steady"] < 0.005, e
@@ -52,7 +52,7 @@ def test_default_setup_loads_follow_the_reference_domain(case):
         "vortex crosses the lateral transfer band at t = 1.7–1.95 (Cp₁ off by up to 0.16 there); "
         "docs/wake.md"))),
 ])
-def test_default_setup_sensor_cp_follows_the_reference_domain(case):
+def test_buffer_preset_sensor_cp_follows_the_reference_domain(case):
     e = errors(case)
     worst = max((v, k) for k, v in e.items() if k.startswith("cp"))
     assert worst[0] < 0.01, worst

@@ -6,6 +6,7 @@ independently of the FMU's session module."""
 import math
 
 import numpy as np
+import pytest
 
 from orchestration.fmi import FMU
 from orchestration.master import CP
@@ -13,7 +14,7 @@ from orchestration.master import CP
 M, SEED, CYCLES = 40, 11, 12
 
 
-def _reference(model_path, ys):
+def _reference(model_path, ys, model_error=True):
     from estimator_fmu import HMM, EnKF, InitialEnsemble, Variant
     from estimator_fmu.artifact import load_model
     from estimator_fmu.fastpath import DenseStack, latent_dynamics, pressure_observation
@@ -22,7 +23,7 @@ def _reference(model_path, ys):
     model = load_model(model_path)
     dyn = latent_dynamics(model, Q=model.Q, dtype=np.float64, M_max=M)
     # Σ_y = sensor noise + the card's pressure-head error (the FMU's default model_error = true)
-    R = 1e-4 + np.asarray(model.card["observation_error"]["cp_variance"], float)
+    R = 1e-4 + (np.asarray(model.card["observation_error"]["cp_variance"], float) if model_error else 0.0)
     obs = pressure_observation(model, variance=R, dtype=np.float64, M_max=M)
     hmm = HMM(dyn, obs, InitialEnsemble(model.xi_eq + 0.01, 1e-4), dt=model.forecast.dt)
     enkf = EnKF(variant=Variant.AUTO, dtype=np.float64)
@@ -41,17 +42,18 @@ def _reference(model_path, ys):
     return np.array(out), model.n
 
 
-def test_fmu_equals_library_enkf(fmus, model_path):
+@pytest.mark.parametrize("model_error", [True, False])
+def test_fmu_equals_library_enkf(fmus, model_path, model_error):
     rng = np.random.default_rng(5)
     ys = -0.5 + 0.3 * rng.standard_normal((CYCLES, 11))
     ys[3, [0, 6]] = math.nan  # missing sensors in one cycle
     ys[7, :] = math.nan  # none in another: forecast only
-    ref, n = _reference(model_path, ys)
+    ref, n = _reference(model_path, ys, model_error)
     names = (["C_L_mean", "C_L_std", "alpha_mean", "alpha_std"] + [f"Cp_mean[{i}]" for i in range(1, 12)]
              + [f"xi_mean[{i}]" for i in range(1, n + 1)])
     rows = []
     with FMU(fmus["estimator"], "e") as e:
-        e.initialize({"model_path": str(model_path), "ensemble_size": M, "seed": SEED})
+        e.initialize({"model_path": str(model_path), "ensemble_size": M, "seed": SEED, "model_error": model_error})
         h = e.real(["model_dt"])[0]
         for k, y in enumerate(ys):
             e.set(dict(zip(CP, y, strict=True)))

@@ -117,6 +117,10 @@ class TrainedModel:
     def denormalise(self, name: str, values):
         return denormalise(self.card["normalisation"], name, values)
 
+    def denormalise_spread(self, name: str, std):
+        """A standard deviation in network units → physical units (the scale only, no shift)."""
+        return std * abs(_constants(self.card["normalisation"], name)[1])
+
 
 def _constants(norm: dict, name: str):
     if name not in NORMALISED:

@@ -208,8 +208,7 @@ class OnlineEstimator:
         with torch.no_grad():
             w = torch.cat([self.model.decoder(torch.as_tensor(self.E[a:a + chunk], dtype=torch.float32))[:, 0]
                            for a in range(0, self.E.shape[0], chunk)]).double().numpy()
-        scale = float(self.model.card["normalisation"]["vorticity"]["scale"])  # ω = scale · ω_n (no offset)
-        return np.asarray(scale * w.std(axis=0, ddof=1), np.float32)
+        return np.asarray(self.model.denormalise_spread("vorticity", w.std(axis=0, ddof=1)), np.float32)
 
 
 class _SameEnsemble:

@@ -42,6 +42,11 @@ FINE_RELAX = 4.0
 #: The fixed Δt of the grid study (the same on every grid: the time error does not mix in;
 #: Δt/2 changes the Fig. 4 C_L by 0.06 % at the default Δt ≈ 0.0024, docs/verification.md).
 STUDY_DT = 0.0012
+#: The study's wake rule: the paper's (vorticity dropped at the edge), the one its stored Δx = 0.01
+#: reference was computed with (tests/fixtures/wall_pressure_dx001.json). The wall-pressure error
+#: is the leading edge's, not the far wake's; the default far-wake buffer adds the blobs' pressure
+#: (−∂φ_b/∂t, ≈ 1e−3 in Cp: docs/wake.md) and would only shift every grid alike.
+STUDY_WAKE = None
 
 #: Wall rules: probe depths (in Δx) and the extrapolation weights to the wall.
 PROBE_RULES = {"lin23": ((2.0, 3.0), (3.0, -2.0)),        # today's sensor rule
@@ -125,7 +130,8 @@ def traction_errors(s: Solver, n_points: int | None = None) -> dict[str, float]:
 
 # -- cases ----------------------------------------------------------------------------------
 def steady_config(dx: float, alpha_deg: float) -> SolverConfig:
-    return SolverConfig(dx=dx, motion=MotionConfig(kind="fixed", alpha0=math.radians(alpha_deg)), t_final=1.0)
+    return SolverConfig(dx=dx, motion=MotionConfig(kind="fixed", alpha0=math.radians(alpha_deg)), t_final=1.0,
+                        wake=STUDY_WAKE)
 
 
 def steady_solver(dx: float, alpha_deg: float, relax: float = FINE_RELAX) -> Solver:
@@ -185,10 +191,10 @@ def case_run(case: str, dx: float, fractions: np.ndarray, forces: bool = True, p
         s = steady_solver(dx, float(case[len("steady"):]))
         out = record(s, np.array([s.t]), fractions, forces, profile)
     elif case == "fig4":
-        s = fine_start(FIG4(dx=dx, dt=STUDY_DT, t_final=FIG4_WINDOW[1]))
+        s = fine_start(FIG4(dx=dx, dt=STUDY_DT, t_final=FIG4_WINDOW[1], wake=STUDY_WAKE))
         out = record(s, np.arange(FIG4_WINDOW[0], FIG4_WINDOW[1] + 1e-9, 0.024), fractions, forces, profile)
     elif case == "pitch-gust":
-        s = fine_start(PITCH_GUST.replace(dx=dx))
+        s = fine_start(PITCH_GUST.replace(dx=dx, wake=STUDY_WAKE))
         out = record(s, np.arange(PITCH_GUST_WINDOW[0], PITCH_GUST_WINDOW[1] + 1e-9, 0.05), fractions, forces,
                      profile)
     else:

@@ -81,6 +81,14 @@ class TrainedModel:
         block = self.card.get("observation_error")
         return None if block is None else np.asarray(block["cp_variance"], dtype=np.float64)
 
+    @property
+    def vorticity_model_error(self) -> np.ndarray | None:
+        """Per crop column (nx,): the decoder's representation-error variance on that column
+        (normalised vorticity; card ``observation_error``, validation split), or None for cards
+        without it (trained before the slices' model error existed)."""
+        v = (self.card.get("observation_error") or {}).get("vorticity_variance_per_column")
+        return None if v is None else np.asarray(v, dtype=np.float64)
+
     # what estimator_fmu.fastpath / observations use -------------------------------------------
     @property
     def vorticity(self) -> nn.Sequential:
@@ -236,6 +244,13 @@ def check_card(card: dict, path: object = "<card>") -> None:
         if v.shape != (int(arch["n_sensors"]),) or not np.all(np.isfinite(v) & (v >= 0)):
             raise ArtifactSchemaError(path, f"observation_error.cp_variance {v.tolist()}",
                                       f"{arch['n_sensors']} finite variances ≥ 0")
+        col = card["observation_error"].get("vorticity_variance_per_column")
+        if col is not None:
+            col = np.asarray(col, dtype=np.float64)
+            nx = int(arch["field_shape"][1])
+            if col.shape != (nx,) or not np.all(np.isfinite(col) & (col >= 0)):
+                raise ArtifactSchemaError(path, f"observation_error.vorticity_variance_per_column of shape "
+                                          f"{col.shape}", f"{nx} finite variances ≥ 0 (one per crop column)")
 
 
 # ------------------------------------------------------------------------------- save / load

@@ -3,7 +3,8 @@
 * :func:`pressure` — h⁽¹⁾(ξ) = Ĉp, the pressure head (d = 11).
 * :func:`masked_vorticity` — h⁽²⁾(ξ) = R_𝓜 ω̂(ξ), the vorticity decoder restricted by a
   binary mask 𝓜 over the (ny, nx) crop grid.
-* :func:`slice_mask` — vertical slices at given x (all nodes of each grid column).
+* :func:`slice_mask` — vertical slices at given x (all nodes of each grid column);
+  :func:`column_vorticity` — h⁽²⁾ on such columns, decoding only their receptive field.
 * :func:`shadow_mask` / :func:`piv_mask` — the PIV plane minus the body and its shadow, from
   the body outline, its angle α and the light-sheet direction.
 * :func:`concat` — h = Concat(h⁽¹⁾, h⁽²⁾, …) with per-block noise variances
@@ -166,6 +167,23 @@ def masked_vorticity(decoder: nn.Sequential, mask: np.ndarray, variance: float =
         return _torch_eval(decoder, E, batch)[:, idx]
 
     return Observation(h, int(idx.size), variance, ((name, slice(0, int(idx.size))),))
+
+
+def column_vorticity(decoder: nn.Sequential, columns, variance: float = 1e-1, name: str = "vorticity",
+                     field_shape: tuple[int, int] = FIELD_SHAPE) -> Observation:
+    """h⁽²⁾ on whole crop columns (the vertical slices): equal to :func:`masked_vorticity` on the
+    mask of those columns — row-major over the mask, i.e. row by row, columns ascending — but the
+    decoder runs only on each column's receptive field (:class:`estimator_fmu.columns.ColumnDecoder`)."""
+    from .columns import ColumnDecoder
+
+    cols = sorted({int(c) for c in np.atleast_1d(columns)})
+    cd = ColumnDecoder(decoder, cols, field_shape)
+    d = int(field_shape[0]) * len(cols)
+
+    def h(E):
+        return cd(np.ascontiguousarray(E)).reshape(E.shape[0], -1).cpu().numpy().astype(E.dtype, copy=False)
+
+    return Observation(h, d, variance, ((name, slice(0, d)),))
 
 
 def concat(*observations: Observation) -> Observation:

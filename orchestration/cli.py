@@ -25,8 +25,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--domain", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
                    help="vorticity domain (default -2 4 -2 2)")
     g.add_argument("--wake", choices=["drop", "buffer"],
-                   help="vorticity reaching the domain edge: 'drop' (the paper's; default today) or 'buffer' "
-                        "(kept as coarse vortex blobs that go on acting on the flow: docs/wake.md)")
+                   help="vorticity reaching the domain edge: 'buffer' (kept as coarse vortex blobs that go on "
+                        "acting on the flow, the default: docs/wake.md) or 'drop' (the paper's rule)")
     g.add_argument("--crop", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
                    help="recorded vorticity window (default -1.5 3.3 -1.2 1.2); must lie inside the domain")
     g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")
@@ -75,7 +75,7 @@ def build_config(args: argparse.Namespace):
     import numpy as np
 
     from solver_fmu.cases import CASES, PAPER_STORE_INTERVAL
-    from solver_fmu.config import DOMAIN_PRESETS, BodyConfig, GustConfig, SolverConfig
+    from solver_fmu.config import BodyConfig, GustConfig, SolverConfig, parse_wake
     from solver_fmu.errors import ConfigError
 
     def pick(**kw):
@@ -117,9 +117,10 @@ def build_config(args: argparse.Namespace):
     elif args.store_interval is None and args.dt is None and cfg.store_interval is None:
         # the paper's cadence by default: snapshots exactly every 0.024, adaptive Δt = 0.024/k
         cfg = cfg.replace(store_interval=PAPER_STORE_INTERVAL)
+    if args.wake is not None:  # not through pick(): 'drop' is the value None
+        cfg = cfg.replace(wake=parse_wake(args.wake))
     return cfg.replace(body=body, motion=motion, gust=gust, **pick(
         reynolds=args.re, dx=args.dx, domain=tuple(args.domain) if args.domain else None,
-        wake=None if args.wake in (None, "drop") else DOMAIN_PRESETS["buffer"].wake,
         crop=tuple(args.crop) if args.crop else None, t_final=args.t_final,
         dt=args.dt, cfl=args.cfl, store_every=args.store_every, store_interval=args.store_interval,
         max_snapshots=args.max_snapshots, start=args.start, precursor_time=args.precursor_time))

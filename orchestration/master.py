@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from solver_fmu.config import wake_fields, wake_parameter
+
 from .errors import CosimError, ModelCardMismatchError, ModelNotFoundError
 from .fmi import FMU
 from .sensors import SensorModel
@@ -49,7 +51,13 @@ class CosimCase:
     (each one of the solver's); normalised to an int or a tuple of floats. ``slice_noise_variance``
     is the estimator's vorticity Σ_y and (with ``sensor_noise``) the simulated slice noise, in the
     card's normalised vorticity units (physical σ = √variance · vorticity_scale); the slice noise
-    has its own generator (``slice_sensor_seed``), so the Cp readings do not change with slices."""
+    has its own generator (``slice_sensor_seed``), so the Cp readings do not change with slices.
+
+    ``piv``: a PIV field of the crop assimilated besides the pressure (not with slices) — 'none',
+    'full' (every crop node) or 'shadow' (the light sheet comes from ``piv_sheet``, 'above' by
+    default: the body and the shadow it casts at the solver's true α are not measured). Its noise
+    is ``slice_noise_variance`` (normalised vorticity; the paper's 1e−1), drawn with
+    ``slice_sensor_seed``. ``pressure`` False sends no Cp to the estimator (vorticity only)."""
 
     name: str = "fig5"
     K: float = 1.125
@@ -81,12 +89,29 @@ class CosimCase:
     slices: int | tuple[float, ...] | str = 0
     slice_noise_variance: float = 1e-1
     slice_sensor_seed: int = 2
+    piv: str = "none"
+    piv_sheet: str = "above"
+    pressure: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "slices", slice_choice(self.slices))
         v = self.slice_noise_variance
         if not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
             raise CosimError(f"slice_noise_variance = {v!r}: expected a positive variance")
+        if self.piv not in ("none", "full", "shadow"):
+            raise CosimError(f"piv = {self.piv!r}: expected 'none', 'full' or 'shadow'")
+        if self.piv_sheet not in ("above", "below"):
+            raise CosimError(f"piv_sheet = {self.piv_sheet!r}: expected 'above' or 'below'")
+        if self.piv != "none" and self.slices not in (0, ()):
+            raise CosimError(f"piv = {self.piv!r} with slices = {self.slices!r}: a PIV field holds the slices; "
+                             "choose one")
+        if self.piv != "none" and self.order != "gauss-seidel":
+            raise CosimError("piv: the PIV field is exchanged through a file after the solver's step; use "
+                             "order = 'gauss-seidel'")
+        if not isinstance(self.pressure, bool) or (not self.pressure and self.piv == "none" and
+                                                   self.slices in (0, ())):
+            raise CosimError(f"pressure = {self.pressure!r}: expected True, or False with PIV or slices "
+                             "(something must be observed)")
         if self.order not in ("gauss-seidel", "jacobi"):
             raise CosimError(f"order = {self.order!r}: expected 'gauss-seidel' or 'jacobi'")
         if not (math.isfinite(self.t_final) and self.t_final > 0):
@@ -100,7 +125,7 @@ class CosimResult:
     t: np.ndarray
     truth: dict[str, np.ndarray]          # C_L, C_D, alpha, alpha_dot, Cp (K+1, 11)
     readings: np.ndarray                  # (K+1, 11), NaN = dropped; row 0 NaN (no reading at t0)
-    estimate: dict[str, np.ndarray]       # <q>_mean, <q>_std, Cp_mean, Cp_std, innovation_rms, spread
+    estimate: dict[str, np.ndarray]       # <q>_mean, <q>_std, Cp_mean, Cp_std, innovation_rms, spread, n_assimilated
     fields_t: np.ndarray                  # times of the vorticity snapshots
     true_fields: np.ndarray               # (S, ny, nx)
     est_fields: np.ndarray                # (S, ny, nx)
@@ -128,6 +153,9 @@ def check_against_card(solver: FMU, card: dict) -> None:
     cmp("reynolds", solver.real(["reynolds"]), card["reynolds"])
     cmp("dx", solver.real(["dx"]), card["dx"], 1e-12)
     cmp("crop", solver.real([f"crop[{i}]" for i in range(1, 5)]), card["crop"])
+    got_wake = wake_fields(solver.string("wake"))
+    if got_wake != card.get("wake"):
+        bad.append(f"wake: solver {got_wake} vs card {card.get('wake')} (None: vorticity dropped at the edge)")
     cmp("crop shape (ny, nx)", solver.integer(["crop_ny", "crop_nx"]), [card["crop_ny"], card["crop_nx"]], 0)
     cmp("sensor_fraction", solver.real([f"sensor_fraction[{i}]" for i in range(1, N_SENSORS + 1)]),
         card["sensor_fraction"], 1e-9)
@@ -136,11 +164,13 @@ def check_against_card(solver: FMU, card: dict) -> None:
 
 
 def solver_parameters(case: CosimCase, card: dict, h: float, crop_file: str) -> dict:
-    g = case.grid or {"reynolds": card["reynolds"], "dx": card["dx"], "domain": card["domain"], "crop": card["crop"]}
-    p = {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "motion": case.motion, "K": case.K,
+    g = case.grid or {"reynolds": card["reynolds"], "dx": card["dx"], "domain": card["domain"], "crop": card["crop"],
+                      "wake": card.get("wake")}
+    p = {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "wake": wake_parameter(g.get("wake")),
+         "motion": case.motion, "K": case.K,
          "gust": True, "gust_Dy": case.Dy, "gust_sigma": case.sigma, "gust_y0": case.y0, "gust_t0": case.t0,
          "start": case.start, "communication_step": h, "substeps": case.substeps, "crop_file": crop_file,
-         "crop_every": case.field_every, "slices_enabled": case.slices not in (0, ())}
+         "crop_every": 1 if case.piv != "none" else case.field_every, "slices_enabled": case.slices not in (0, ())}
     p.update({f"domain[{i + 1}]": float(v) for i, v in enumerate(g["domain"])})
     p.update({f"crop[{i + 1}]": float(v) for i, v in enumerate(g["crop"])})
     p.update(case.solver_parameters)
@@ -166,6 +196,7 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
     work = Path(workdir or tmp.name)
     work.mkdir(parents=True, exist_ok=True)
     crop_file, est_file = str(work / "truth_vorticity.npy"), str(work / "estimate_vorticity.npy")
+    piv_file = str(work / "piv_reading.npy") if case.piv != "none" else ""
     std_file = str(work / "estimate_vorticity_std.npy") if case.field_std else ""
     t_wall = time.perf_counter()
     est = FMU(estimator_fmu, "estimator")
@@ -180,7 +211,7 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
                         "vorticity_std_file": std_file,
                         "vorticity_every": case.field_every, "slices": estimator_parameter(slice_xs),
                         "noise_variance_vorticity": case.slice_noise_variance,
-                        "model_error": bool(case.model_error)})
+                        "model_error": bool(case.model_error), "piv_file": piv_file})
         card = json.loads(est.string("card_summary"))
         digest = est.string("card_digest")
         h = float(est.real(["model_dt"])[0])
@@ -198,6 +229,8 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
         sl_std = math.sqrt(case.slice_noise_variance) * card["vorticity_scale"] if case.sensor_noise else 0.0
         slice_sensors = SensorModel(noise_std=sl_std, n_sensors=max(ks * ny, 1), seed=case.slice_sensor_seed)
         rng_sl = slice_sensors.generator()
+
+        piv = PivSensor(card, case, std=sl_std) if piv_file else None
 
         def read_slices():
             """(truth, reading) of the slices, flat in ``sol_sl`` order; (None, None) without slices."""
@@ -220,6 +253,7 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             e = dict(zip(EST + HEALTH, est.real(EST + HEALTH), strict=True))
             cpe = est.real(CP_EST)
             e["Cp_mean"], e["Cp_std"] = cpe[:N_SENSORS], cpe[N_SENSORS:]
+            e["n_assimilated"] = int(est.integer(["n_assimilated"])[0])  # Cp sensors + slice/PIV nodes used
             rows.add(k * h, truth, reading, e)
             snap = None
             if k % case.field_every == 0 and Path(crop_file).exists():  # both FMUs write at k = 0 too
@@ -242,8 +276,10 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             solver.do_step(t, h)
             reading = sensors.read(solver.real(CP), rng)
             sl_truth, sl_reading = read_slices()
+            if piv is not None:  # the field after the solver's step, written before the estimator's
+                piv.write(piv_file, np.load(crop_file), float(solver.real(["alpha"])[0]))
             if case.order == "gauss-seidel":
-                est.set(dict(zip(CP, reading, strict=True)))
+                est.set(dict(zip(CP, reading if case.pressure else np.full(N_SENSORS, np.nan), strict=True)))
                 if ks:
                     est.set(dict(zip(est_sl, sl_reading, strict=True)))
             est.do_step(t, h)
@@ -271,6 +307,46 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
         res.slice_truth = np.array([r[0] for r in slice_rows])
         res.slice_readings = np.array([r[1] for r in slice_rows])
     return res
+
+
+class PivSensor:
+    """The PIV plane's reading of the truth crop: noise of std ``std`` (physical vorticity) on every
+    node, NaN where nothing is measured — with ``case.piv`` 'shadow', the body and its shadow at the
+    true α (``estimator_fmu.observations.piv_mask``; the outline is the solver's own NACA 0012,
+    ``solver_fmu.bodies``, as the light meets the real body)."""
+
+    def __init__(self, card: dict, case: CosimCase, std: float):
+        from solver_fmu.bodies import make_body
+        from solver_fmu.config import BodyConfig
+
+        c0, c2, dx = float(card["crop"][0]), float(card["crop"][2]), float(card["dx"])
+        self.x = c0 + dx * np.arange(int(card["crop_nx"]))
+        self.y = c2 + dx * np.arange(int(card["crop_ny"]))
+        self.outline = make_body(BodyConfig(), dx).points
+        self.pivot = tuple(card.get("pivot") or (0.25, 0.0))
+        self.case, self.std = case, float(std)
+        self.rng = np.random.default_rng(case.slice_sensor_seed)
+        self.n_measured = 0
+
+    def mask(self, alpha: float) -> np.ndarray:
+        from estimator_fmu.observations import piv_mask
+
+        if self.case.piv == "full":
+            return np.ones((len(self.y), len(self.x)), bool)
+        return piv_mask(self.x, self.y, self.outline, self.pivot, alpha, self.case.piv_sheet)
+
+    def write(self, path: str, truth: np.ndarray, alpha: float) -> None:
+        from solver_fmu.files import atomic_path
+
+        truth = np.asarray(truth, np.float64)
+        if truth.shape != (len(self.y), len(self.x)):
+            raise CosimError(f"PIV: the solver's crop is {truth.shape}, the card's {(len(self.y), len(self.x))}")
+        f = truth + self.std * self.rng.standard_normal(truth.shape)
+        m = self.mask(alpha)
+        f[~m] = np.nan
+        self.n_measured = int(m.sum())
+        with atomic_path(path) as tmp:
+            np.save(tmp, f)
 
 
 class _Rows:

@@ -20,11 +20,14 @@ positions, Re, Δx, crop extent and shape; every difference is listed in one
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from solver_fmu.config import wake_fields, wake_parameter
 
 from .errors import CosimError, ModelCardMismatchError
 
@@ -32,6 +35,7 @@ N_SENSORS = 11
 LOADS = ("C_L", "C_D", "alpha", "alpha_dot")
 #: relative tolerance of the recording's time step against the card's Δt
 DT_RTOL = 1e-6
+UNRECORDED = "unrecorded"  # ReplaySource.wake of data that does not say which wake rule made it
 
 
 class ReplaySourceError(CosimError, ValueError):
@@ -63,6 +67,9 @@ class ReplaySource:
     vorticity: np.ndarray | None = None
     field_steps: np.ndarray | None = None
     params: dict = field(default_factory=dict)   # K, Dy, sigma, y0, t0, motion, start (for the record)
+    # the solver's wake rule (WakeConfig fields; None: dropped at the edge); UNRECORDED for data
+    # that does not say (measurements): then it is not checked against the card
+    wake: dict | None | str = UNRECORDED
 
     @property
     def dt(self) -> float:
@@ -98,7 +105,8 @@ class ReplaySource:
                    cp=np.asarray(r.cp, float), sensor_fraction=np.asarray(r.sensor_fractions, float),
                    reynolds=float(cfg.reynolds), dx=float(cfg.dx), crop=tuple(float(v) for v in cfg.crop),
                    crop_shape=(len(r.crop_y), len(r.crop_x)), vorticity=vort if vort.shape[0] == n else None,
-                   field_steps=np.arange(n) if vort.shape[0] == n else None, params=params)
+                   field_steps=np.arange(n) if vort.shape[0] == n else None, params=params,
+                   wake=None if cfg.wake is None else dataclasses.asdict(cfg.wake))
 
     @classmethod
     def from_cosim(cls, res, name: str | None = None) -> ReplaySource:
@@ -114,7 +122,8 @@ class ReplaySource:
                    vorticity=np.asarray(res.true_fields, np.float32) if len(steps) else None,
                    field_steps=steps if len(steps) else None,
                    params={"motion": c.motion, "K": c.K, "Dy": c.Dy, "sigma": c.sigma, "y0": c.y0, "t0": c.t0,
-                           "start": c.start, "source": "co-simulation"})
+                           "start": c.start, "source": "co-simulation"},
+                   wake=card.get("wake"))
 
     def case(self, **overrides):
         """A :class:`CosimCase` that records this source's parameters (the master's ``case``)."""
@@ -155,6 +164,8 @@ def check_source(src: ReplaySource, card: dict, n_steps: int | None = None, fiel
     cmp("dx", src.dx, card["dx"], 1e-12)
     cmp("crop", src.crop, card["crop"], 1e-9)
     cmp("crop shape (ny, nx)", src.crop_shape, [card["crop_ny"], card["crop_nx"]], 0)
+    if src.wake != UNRECORDED and src.wake != card.get("wake"):
+        bad.append(f"wake: recording {src.wake} vs card {card.get('wake')} (None: vorticity dropped at the edge)")
     if src.cp.shape != (len(t), N_SENSORS):
         bad.append(f"Cp: shape {src.cp.shape}, expected ({len(t)}, {N_SENSORS})")
     for q in LOADS:
@@ -180,7 +191,7 @@ def card_view(card: dict) -> dict:
     g = card["grid"]
     return {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "crop": [float(v) for v in g["crop"]],
             "crop_nx": len(g["x"]), "crop_ny": len(g["y"]), "sensor_fraction": [float(v) for v in g["sensor_fraction"]],
-            "dt": float(card["forecast"]["dt"])}
+            "dt": float(card["forecast"]["dt"]), "wake": g.get("wake")}
 
 
 def read_card_view(model_dir: str | Path) -> dict:
@@ -203,7 +214,8 @@ class ReplayPlant:
         h = float(params["communication_step"])
         view = {"dt": h, "reynolds": params["reynolds"], "dx": params["dx"],
                 "crop": [params[f"crop[{i}]"] for i in range(1, 5)], "crop_ny": self.src.crop_shape[0],
-                "crop_nx": self.src.crop_shape[1], "sensor_fraction": self.src.sensor_fraction}
+                "crop_nx": self.src.crop_shape[1], "sensor_fraction": self.src.sensor_fraction,
+                "wake": wake_fields(str(params.get("wake", "drop")))}
         check_source(self.src, view, field_every=int(params.get("crop_every", 1)) if self._crop_file() else None)
         if abs(start_time) > 1e-12:
             raise ReplayMismatchError([f"start time {start_time}: a recording replays from t = 0"])
@@ -243,6 +255,12 @@ class ReplayPlant:
             else:
                 raise KeyError(f"replay plant: no variable {n!r}")
         return np.asarray(out, float)
+
+    def string(self, name: str) -> str:
+        if name != "wake":
+            raise KeyError(f"replay plant: no string variable {name!r}")
+        # a recording that does not say which rule made it takes the one the master asked for
+        return str(self._p.get("wake", "drop")) if self.src.wake == UNRECORDED else wake_parameter(self.src.wake)
 
     def integer(self, names) -> list[int]:
         table = {"crop_ny": self.src.crop_shape[0], "crop_nx": self.src.crop_shape[1]}

@@ -240,9 +240,38 @@ class WakeConfig:
         return (3 * self.every + 2) * dx
 
 
-#: The far-wake buffer's settings (issue 17: the preset ``buffer``; it becomes the default setup
-#: together with the dataset regeneration and retraining it requires — docs/wake.md).
+#: The far-wake buffer's settings (issue 17, docs/wake.md): SolverConfig's default since the
+#: dataset was regenerated and the shipped model retrained on it (models/latentgust-cpu-v2).
 DEFAULT_WAKE = WakeConfig()
+
+
+def parse_wake(value: str) -> WakeConfig | None:
+    """The wake rule a text names (the solver FMU's ``wake`` parameter): 'buffer' (DEFAULT_WAKE),
+    'drop' (None: vorticity dropped at the edge) or a JSON object of WakeConfig fields."""
+    want = "'buffer', 'drop' or a JSON object of WakeConfig fields"
+    if value == "buffer":
+        return DEFAULT_WAKE
+    if value == "drop":
+        return None
+    try:
+        fields = json.loads(value)
+        if not isinstance(fields, dict):
+            raise TypeError("not a JSON object")
+        return WakeConfig(**fields)
+    except (TypeError, ValueError) as err:
+        raise ConfigError("wake", value, f"{want} ({err})") from None
+
+
+def wake_fields(value: str) -> dict | None:
+    """The WakeConfig fields (None: dropped) a ``wake`` text names (:func:`parse_wake`): the form
+    a model card's ``grid.wake`` carries."""
+    w = parse_wake(value)
+    return None if w is None else dataclasses.asdict(w)
+
+
+def wake_parameter(fields: dict | None) -> str:
+    """The ``wake`` text (the solver FMU's parameter) for a card's ``grid.wake`` entry."""
+    return "drop" if fields is None else json.dumps(fields, sort_keys=True)
 
 
 @dataclass(frozen=True)
@@ -259,9 +288,9 @@ class DomainPreset:
         return {"domain": self.domain, "wake": self.wake}
 
 
-#: name → preset. ``paper``: the paper's (−2, 4) × (−2, 2), vorticity dropped at the edge (the
-#: setup of the shipped model's data, and SolverConfig's default until the data is regenerated);
-#: ``buffer``: the same grid with the far-wake buffer (issue 17, docs/wake.md).
+#: name → preset. ``paper``: the paper's (−2, 4) × (−2, 2), vorticity dropped at the edge (kept
+#: for reproduction); ``buffer``: the same grid with the far-wake buffer (issue 17, docs/wake.md),
+#: SolverConfig's default.
 DOMAIN_PRESETS: dict[str, DomainPreset] = {p.name: p for p in (
     DomainPreset("paper", "the paper's domain; vorticity leaving it is dropped", PAPER_DOMAIN, None),
     DomainPreset("buffer", "the paper's grid; vorticity leaving it kept as coarse vortex blobs (far-wake buffer)",
@@ -289,7 +318,7 @@ class SolverConfig:
     reynolds: float = 100.0
     dx: float = 0.02
     domain: tuple[float, float, float, float] = PAPER_DOMAIN
-    wake: WakeConfig | None = None  # None: vorticity leaving the domain is dropped (the paper); DEFAULT_WAKE: buffer
+    wake: WakeConfig | None = DEFAULT_WAKE  # the far-wake buffer; None: vorticity past the edge dropped (the paper)
     crop: tuple[float, float, float, float] = PAPER_CROP
     body: BodyConfig | None = field(default_factory=BodyConfig)  # None: free flow (verification)
     motion: MotionConfig = field(default_factory=MotionConfig)
@@ -326,6 +355,8 @@ class SolverConfig:
         if self.wake is not None:
             w = self.wake
             _require(isinstance(w, WakeConfig), "wake", w, "a WakeConfig or None")
+            _require(self.freestream[0] > 0, "wake", w, f"None with the freestream {self.freestream}: the far-wake "
+                     "buffer carries a wake out through x_max, so it needs U∞ along +x")
             band, side = self.wake_bands
             _require(band < x1 - x0, "wake", w, f"an outflow band inside the domain {self.domain}")
             if self.body is not None:  # the disc the body sweeps about the pivot stays clear of the band

@@ -48,7 +48,7 @@ class LatentGustEstimator(Fmi2Slave):
         self._p = dict(model_path="", ensemble_size=200, variant="auto", noise_variance_cp=1e-4, inflation=1.0,
                        seed=0, initial_bias=0.01, initial_variance=1e-4, initial_latent="", vorticity_file="",
                        vorticity_std_file="", vorticity_every=1, model_error=True, slices="none",
-                       noise_variance_vorticity=1e-1)
+                       noise_variance_vorticity=1e-1, piv_file="")
         self._cp_in = np.zeros(N_SENSORS)
         self._slice_in = np.full((N_SLICES_MAX, N_SLICE_ROWS), np.nan)
         self._o = dict(C_L=(0.0, 0.0), C_D=(0.0, 0.0), alpha=(0.0, 0.0), alpha_dot=(0.0, 0.0),
@@ -85,8 +85,12 @@ class LatentGustEstimator(Fmi2Slave):
         par("slices", String, f"vertical vorticity slices assimilated besides the pressure: 'none' (or empty), or a "
             f"JSON list of up to {N_SLICES_MAX} x positions in c, e.g. '[-0.3]' or '[-0.3, 0.5, 1.1]' (the paper's); "
             "slice j reads the inputs omega_slice[j,*] and is the crop column nearest to its x")
-        par("noise_variance_vorticity", Real, "observation-noise variance of each slice node, in the model's "
-            "normalised vorticity units (omega / the card's vorticity scale; physical variance = value * scale^2)")
+        par("noise_variance_vorticity", Real, "observation-noise variance of each slice (or PIV) node, in the "
+            "model's normalised vorticity units (omega / the card's vorticity scale; physical variance = value * "
+            "scale^2)")
+        par("piv_file", String, "PIV: file (.npy float64 or float32 (crop_ny, crop_nx), physical vorticity on the "
+            "card's crop nodes, NaN where not measured: body, shadow) the master writes before every doStep; the "
+            "field is assimilated besides the pressure; empty: no PIV (not with slices)")
         for i in range(N_SENSORS):
             self._reg(Real(f"Cp[{i + 1}]", causality=INP, start=0.0,
                            getter=lambda i=i: self._cp_in[i], setter=lambda v, i=i: self._set_cp(i, v),
@@ -217,7 +221,8 @@ class LatentGustEstimator(Fmi2Slave):
                                      seed=p["seed"], initial_bias=p["initial_bias"],
                                      initial_variance=p["initial_variance"], initial_latent=init,
                                      model_error=bool(p["model_error"]), slices=slices,
-                                     noise_variance_vorticity=p["noise_variance_vorticity"])
+                                     noise_variance_vorticity=p["noise_variance_vorticity"],
+                                     piv=bool(p["piv_file"]))
         model = load_model(folder)
         if model.n > N_LATENT_MAX:
             raise ConfigError("model latent_dim", model.n, f"≤ {N_LATENT_MAX} (the FMU's latent outputs)")
@@ -249,8 +254,15 @@ class LatentGustEstimator(Fmi2Slave):
             j, i = (int(v) for v in np.argwhere(np.isinf(sl))[0])
             return self._error(f"input omega_slice[{j + 1},{i + 1}] = {sl[j, i]}: expected a finite value or NaN "
                                "(missing)")
+        piv = None
+        if self._p["piv_file"]:
+            try:
+                piv = np.load(self._p["piv_file"], allow_pickle=False)
+            except (OSError, ValueError) as err:
+                return self._error(f"piv_file {self._p['piv_file']!r}: cannot read a .npy field ({err}); the master "
+                                   "writes it before every doStep")
         try:
-            self._est.step(self._cp_in.copy(), sl)
+            self._est.step(self._cp_in.copy(), sl, piv)
             self._publish()
             if self._est.k % self._p["vorticity_every"] == 0:
                 self._write_vorticity()

@@ -4,7 +4,8 @@ Units: ``step`` takes physical Cp (and, with ``slices``, the physical vorticity 
 card's normalisation maps them to network units, where the observation-noise variances apply (the
 card's ``noise_units``); outputs are physical. The observation operator is the library's:
 ``fastpath.pressure_observation`` alone, or ``observations.concat`` of it with
-``observations.masked_vorticity`` on ``observations.slice_mask`` of the card's crop nodes.
+``observations.column_vorticity`` on the crop columns ``observations.slice_mask`` picks (equal to
+``masked_vorticity`` on that mask; only the columns' receptive field is decoded).
 The filter is exactly ``EnKF.forecast`` then ``EnKF.analysis`` (what ``EnKF.cycle`` does), on
 a ``numpy.random.default_rng(seed)`` that first draws the initial ensemble.
 """
@@ -24,7 +25,7 @@ from ..fastpath import DenseStack, latent_dynamics, pressure_observation
 from ..filters import EnKF, Variant
 from ..models import HMM, InitialEnsemble, Observation
 from ..networks import LOADS_OUTPUTS
-from ..observations import concat, masked_vorticity, slice_mask
+from ..observations import column_vorticity, concat, masked_vorticity, slice_mask
 
 VARIANTS = {"auto": Variant.AUTO, "senkf": Variant.SENKF, "es": Variant.ES_ENKF}
 #: physical output name → (loads-head slice name, normalisation name)
@@ -40,7 +41,11 @@ class EstimatorSettings:
     N(initial_latent + initial_bias, initial_variance I). ``slices``: x (c) of the vertical
     vorticity slices assimilated besides the pressure (empty: pressure only), each the crop column
     that ``slice_mask`` picks; ``noise_variance_vorticity`` is in normalised vorticity units
-    (ω / the card's vorticity scale; physical variance = value · scale²)."""
+    (ω / the card's vorticity scale; physical variance = value · scale²). ``piv`` True assimilates
+    a PIV field besides the pressure: every crop node is in the operator, and the nodes a reading
+    leaves NaN (the body, its shadow, outside the light sheet) drop out of that cycle's analysis;
+    its Σ_y is ``noise_variance_vorticity`` (plus the model error). Slices and PIV exclude each
+    other (a PIV field holds the slices)."""
 
     ensemble_size: int = 200
     variant: str = "auto"
@@ -53,6 +58,7 @@ class EstimatorSettings:
     model_error: bool = True
     slices: tuple[float, ...] = ()
     noise_variance_vorticity: float = 1e-1
+    piv: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.ensemble_size, int) and 2 <= self.ensemble_size <= 100000):
@@ -76,6 +82,10 @@ class EstimatorSettings:
             raise ConfigError("seed", self.seed, "an integer ≥ 0")
         if not isinstance(self.model_error, bool):
             raise ConfigError("model_error", self.model_error, "True or False")
+        if not isinstance(self.piv, bool):
+            raise ConfigError("piv", self.piv, "True or False")
+        if self.piv and xs:
+            raise ConfigError("piv", True, "no slices as well (a PIV field holds them): slices () or piv False")
 
 
 def cp_variances(model, settings: EstimatorSettings) -> np.ndarray:
@@ -90,6 +100,19 @@ def cp_variances(model, settings: EstimatorSettings) -> np.ndarray:
                               "trained before 2026-12-15 lack it: retrain, or set model_error false)")
         R = R + err
     return R
+
+
+def vorticity_variances(model, settings: EstimatorSettings, columns) -> np.ndarray | float:
+    """Σ_y of the slice nodes (normalised units), in the operator's order (row by row, columns
+    ascending): the sensor noise, plus the decoder's per-column representation error from the
+    card when ``settings.model_error`` and the card has it (older cards: the noise alone)."""
+    cols = sorted({int(c) for c in columns})
+    ny = len(model.crop_y)
+    R = np.full((ny, len(cols)), float(settings.noise_variance_vorticity))
+    err = model.vorticity_model_error if settings.model_error else None
+    if err is not None:
+        R = R + err[cols][None, :]
+    return R.ravel()
 
 
 def card_digest(folder: str | Path) -> str:
@@ -113,6 +136,12 @@ class OnlineEstimator:
         self._vidx = None
         if settings.slices:
             obs, self.slice_columns, self._vidx = self._with_slices(obs, model, settings)
+        if settings.piv:  # the whole crop; a reading's NaN nodes drop out per cycle
+            ny, nx = model.field_shape
+            obs = concat(obs, masked_vorticity(model.vorticity, np.ones((ny, nx), bool),
+                                               vorticity_variances(model, settings, range(nx)),
+                                               batch=settings.ensemble_size, name="piv",
+                                               field_shape=model.field_shape))
         obs = Observation(_SameEnsemble(obs.h), obs.d, obs.R, obs.blocks)
         self.hmm = HMM(dyn, obs, InitialEnsemble(mu + settings.initial_bias, settings.initial_variance),
                        dt=model.forecast.dt)
@@ -134,7 +163,8 @@ class OnlineEstimator:
             raise ConfigError("slices", list(settings.slices), "x positions on distinct crop columns "
                               f"(columns {list(cols)} of the card's crop x)")
         mask = slice_mask(x, y, settings.slices)
-        vort = masked_vorticity(model.vorticity, mask, settings.noise_variance_vorticity,
+        # whole columns: decoded on their receptive field only, equal to masked_vorticity on mask
+        vort = column_vorticity(model.vorticity, cols, vorticity_variances(model, settings, cols),
                                 field_shape=model.field_shape)
         return concat(obs, vort), cols, np.flatnonzero(mask.ravel())
 
@@ -143,11 +173,22 @@ class OnlineEstimator:
         """x of the crop column each slice reads (the card's crop nodes)."""
         return self.model.crop_x[list(self.slice_columns)]
 
-    def observation_vector(self, cp: np.ndarray, slices: np.ndarray | None = None) -> np.ndarray:
+    def observation_vector(self, cp: np.ndarray, slices: np.ndarray | None = None,
+                           piv: np.ndarray | None = None) -> np.ndarray:
         """y in the model's units: normalised Cp, then (with slices) the normalised vorticity in the
         operator's order (row-major over the mask). ``slices`` (k, ny): physical vorticity of slice j
-        at crop row i; NaN = missing. The one place physical readings become network units."""
+        at crop row i; NaN = missing. ``piv`` (ny, nx): the physical PIV field on the crop nodes, NaN
+        where not measured. The one place physical readings become network units."""
         y = np.asarray(self.model.normalise("cp", np.asarray(cp, np.float64)), np.float64)
+        if self.settings.piv:
+            f = None if piv is None else np.asarray(piv, np.float64)
+            if f is None or f.shape != tuple(self.model.field_shape):
+                raise ShapeError("piv", None if f is None else f.shape, f"{tuple(self.model.field_shape)} = (ny, nx)")
+            if np.isinf(f).any():
+                raise ShapeError("piv", "±inf values", "finite values or NaN (not measured)")
+            return np.concatenate([y, np.asarray(self.model.normalise("vorticity", f.ravel()), np.float64)])
+        if piv is not None:
+            raise ShapeError("piv", np.shape(piv), "nothing: this estimator assimilates no PIV field")
         k = len(self.slice_columns)
         if not k:
             if slices is not None and np.size(slices):
@@ -162,10 +203,11 @@ class OnlineEstimator:
         yv = np.asarray(self.model.normalise("vorticity", field.ravel()[self._vidx]), np.float64)
         return np.concatenate([y, yv])
 
-    def step(self, cp: np.ndarray, slices: np.ndarray | None = None) -> None:
+    def step(self, cp: np.ndarray, slices: np.ndarray | None = None, piv: np.ndarray | None = None) -> None:
         """One cycle: forecast k−1 → k, analysis with the physical Cp (NaN = missing sensor) and,
-        if the estimator has slices, their physical vorticity (k, ny) (NaN = missing node)."""
-        y = self.observation_vector(cp, slices)
+        if the estimator has slices, their physical vorticity (k, ny) (NaN = missing node), or with
+        PIV the physical field (ny, nx) (NaN = not measured)."""
+        y = self.observation_vector(cp, slices, piv)
         k = self.k + 1
         Ef = self.enkf.forecast(self.E, self.hmm.time(k - 1), self.hmm.dynamics, self.rng, k)
         ok = ~np.isnan(y)
@@ -226,10 +268,12 @@ class _SameEnsemble:
 
 
 def card_summary(card: dict) -> dict:
-    """What a master checks against the solver: Re, Δx, crop, crop shape, sensors, model Δt."""
+    """What a master checks against the solver: Re, Δx, domain, wake rule, crop, crop shape, sensors, model Δt."""
     g = card["grid"]
     return {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "crop": [float(v) for v in g["crop"]],
             "domain": [float(v) for v in g["domain"]],
+            "pivot": [float(v) for v in g["pivot"]] if g.get("pivot") is not None else None,
+            "wake": g.get("wake"),  # WakeConfig fields; None (or absent: a card older than the buffer): dropped
             "crop_nx": len(g["x"]), "crop_ny": len(g["y"]), "sensor_fraction": [float(v) for v in g["sensor_fraction"]],
             "dt": float(card["forecast"]["dt"]), "name": card.get("name", ""),
             "cp_std": [float(v) for v in card["normalisation"]["cp"]["std"]],

@@ -54,7 +54,7 @@ class LatentGustSolver(Fmi2Slave):
             motion="ramp", alpha0=0.0, K=0.125, delta_alpha=math.pi / 6, t_ramp=1.0, alpha_rate_bound=2.5,
             gust=True, gust_Dx=2.0, gust_Dy=0.0, gust_sigma=0.1, gust_sigma_t=0.1, gust_x0=-0.8, gust_y0=0.0,
             gust_t0=1.0, start="steady", precursor_time=20.0, communication_step=0.024, substeps=0, cfl=1.0,
-            crop_file="", crop_every=1, slices_enabled=False)
+            crop_file="", crop_every=1, slices_enabled=False, wake="buffer")
         from solver_fmu.cases import SLICE_X
 
         self._slice_x = tuple(float(v) for v in SLICE_X)
@@ -83,6 +83,8 @@ class LatentGustSolver(Fmi2Slave):
             par(f"domain[{i + 1}]", Real, f"vorticity domain {side} (inertial frame)", "c", i, "domain")
         for i, side in enumerate(("x_min", "x_max", "y_min", "y_max")):
             par(f"crop[{i + 1}]", Real, f"recorded vorticity window {side} (inertial frame)", "c", i, "crop")
+        par("wake", String, "vorticity leaving the domain: 'buffer' (kept as coarse vortex blobs, the default), "
+            "'drop' (the paper's rule) or a JSON object of solver_fmu.config.WakeConfig fields")
         par("motion", String, "pitch motion: 'ramp' (Eldredge ramp, K), 'fixed' (alpha0) or 'external' "
             "(input alpha_in)")
         par("alpha0", Real, "initial angle of attack (nose up positive)", "rad")
@@ -189,7 +191,7 @@ class LatentGustSolver(Fmi2Slave):
 
     def config(self):
         """The :class:`SolverConfig` the parameters describe (raises ConfigError)."""
-        from solver_fmu.config import GustConfig, MotionConfig, MotionKind, SolverConfig
+        from solver_fmu.config import GustConfig, MotionConfig, MotionKind, SolverConfig, parse_wake
         from solver_fmu.errors import ConfigError
 
         p = self._p
@@ -214,8 +216,8 @@ class LatentGustSolver(Fmi2Slave):
         if not isinstance(p["slices_enabled"], bool):
             raise ConfigError("slices_enabled", p["slices_enabled"], "a Boolean")
         cfg = SolverConfig(reynolds=p["reynolds"], dx=p["dx"], domain=tuple(p["domain"]), crop=tuple(p["crop"]),
-                           motion=motion, gust=gust, t_final=1e6, cfl=p["cfl"], start=p["start"],
-                           precursor_time=p["precursor_time"])
+                           wake=parse_wake(p["wake"]), motion=motion, gust=gust, t_final=1e6, cfl=p["cfl"],
+                           start=p["start"], precursor_time=p["precursor_time"])
         if p["substeps"]:
             return cfg.replace(dt=h / p["substeps"], store_interval=h)
         return cfg.replace(store_interval=h)  # the adaptive ladder Δt = h/k (solver_fmu.timestep)

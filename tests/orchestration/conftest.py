@@ -34,10 +34,12 @@ def fmus(tmp_path_factory) -> dict[str, Path]:
 def grid_params(model_path) -> dict:
     """Solver FMU parameters for the fixture's grid, started from rest (no precursor), 4
     substeps per communication step (Δt = 0.006: CFL ≈ 0.25 before the gust)."""
+    from solver_fmu.config import wake_parameter
+
     card = json.loads((model_path / "card.json").read_text())
     g = card["grid"]
     p = {"reynolds": g["reynolds"], "dx": g["dx"], "start": "rest", "substeps": 4,
-         "communication_step": card["forecast"]["dt"]}
+         "communication_step": card["forecast"]["dt"], "wake": wake_parameter(g.get("wake"))}
     p.update({f"domain[{i + 1}]": v for i, v in enumerate(g["domain"])})
     p.update({f"crop[{i + 1}]": v for i, v in enumerate(g["crop"])})
     return p

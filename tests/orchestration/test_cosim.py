@@ -12,6 +12,7 @@ import pytest
 from orchestration.errors import ModelCardMismatchError
 from orchestration.master import CP, EST, CosimCase, check_against_card, run, solver_parameters
 from orchestration.recorder import TOPICS, McapRecorder
+from solver_fmu.config import wake_fields
 
 STEPS = 4
 #: the fixture model's forecast step = the communication step
@@ -136,8 +137,12 @@ class _StubSolver:
     def __init__(self, **over):
         self.v = {"reynolds": 100.0, "dx": 0.024, **{f"crop[{i}]": c for i, c in
                                                      enumerate((-1.0, 2.2, -0.7, 0.7), start=1)},
-                  **{f"sensor_fraction[{i}]": (i - 0.5) / 11 for i in range(1, 12)}, "crop_ny": 58, "crop_nx": 133}
+                  **{f"sensor_fraction[{i}]": (i - 0.5) / 11 for i in range(1, 12)}, "crop_ny": 58, "crop_nx": 133,
+                  "wake": "drop"}  # the fixture's data: the tiny preset drops vorticity at the edge
         self.v.update(over)
+
+    def string(self, name):
+        return self.v[name]
 
     def real(self, names):
         return np.array([self.v[n] for n in names])
@@ -156,6 +161,13 @@ def test_card_check_names_every_mismatch(model_path):
         check_against_card(_StubSolver(reynolds=200.0, **{"sensor_fraction[3]": 0.3}, crop_nx=132), card)
     msg = str(info.value)
     assert "reynolds" in msg and "sensor_fraction" in msg and "crop shape" in msg and "dx" not in msg
+    assert "wake" not in msg
+    with pytest.raises(ModelCardMismatchError, match="wake: solver"):  # a buffer run against dropped data
+        check_against_card(_StubSolver(wake="buffer"), card)
+    assert card["wake"] is None and solver_parameters(CosimCase(), card, 0.024, "")["wake"] == "drop"
+    buffered = {**card, "wake": wake_fields("buffer")}
+    check_against_card(_StubSolver(wake="buffer"), buffered)
+    assert wake_fields(solver_parameters(CosimCase(), buffered, 0.024, "")["wake"]) == buffered["wake"]
 
 
 def test_cosim_without_a_model_stops_with_a_clear_message(tmp_path, capsys):

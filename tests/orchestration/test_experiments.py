@@ -166,7 +166,7 @@ def test_metrics_over_the_test_split(fmus, model_path, tmp_path):
     res = synthetic_result(FIG5(t_final=5 * H, max_snapshots=6), np.asarray(g["x"]), np.asarray(g["y"]),
                            np.asarray(g["sensor_fraction"]), dt_store=H)
     res.config = res.config.replace(reynolds=g["reynolds"], dx=g["dx"], domain=tuple(g["domain"]),
-                                    crop=tuple(g["crop"]))
+                                    crop=tuple(g["crop"]), wake=None)  # the fixture card: dropped
     write_result(res, tmp_path / "data" / "cases" / f"{card['split']['test'][0]}.nc")
     out = tmp_path / "out"
     rc = main(["experiments", "metrics", "--data", str(tmp_path / "data"), *_args(out, fmus, model_path)])

@@ -28,13 +28,13 @@ def _case(**kw):
 def stored(tmp_path_factory, model_path):
     """The same case run by the solver library (the solver FMU's grid and step) and stored."""
     from solver_fmu.cases import paper_gust, paper_ramp
-    from solver_fmu.config import SolverConfig
+    from solver_fmu.config import SolverConfig, parse_wake, wake_parameter
     from solver_fmu.io import save_result
     from solver_fmu.run import simulate
 
     c, g = _case(), json.loads(_CARD.read_text())["grid"]
     cfg = SolverConfig(reynolds=g["reynolds"], dx=g["dx"], domain=tuple(g["domain"]), crop=tuple(g["crop"]),
-                       motion=paper_ramp(c.K), gust=paper_gust(c.Dy, c.sigma, c.y0, c.t0), start="rest",
+                       wake=parse_wake(wake_parameter(g.get("wake"))), motion=paper_ramp(c.K), gust=paper_gust(c.Dy, c.sigma, c.y0, c.t0), start="rest",
                        t_final=STEPS * H, dt=H / 4, store_interval=H)
     return save_result(simulate(cfg), tmp_path_factory.mktemp("rec") / "case.nc")
 
@@ -98,6 +98,10 @@ def test_mismatching_recording_is_refused_before_any_work(stored, fmus, model_pa
     with pytest.raises(ReplayMismatchError, match="length"):
         replay(src, fmus["estimator"], model_path, t_final=(STEPS + 3) * H)
     check_source(src, view)  # the unchanged recording passes
+    assert src.wake is None  # the fixture's rule (dropped), read from the recording's config
+    with pytest.raises(ReplayMismatchError, match="wake: recording"):  # made with another wake rule
+        check_source(dataclasses.replace(src, wake={"buffer": 0.5}), view)
+    check_source(dataclasses.replace(src, wake="unrecorded"), view)  # measurements do not say: not checked
 
 
 def test_replay_cli_writes_the_cosim_outputs(stored, fmus, model_path, tmp_path, capsys):

@@ -42,8 +42,14 @@ def _reference(model_path, xs, cps, slices, M, seed):
 
     model = load_model(model_path)
     mask = ob.slice_mask(model.crop_x, model.crop_y, xs)
+    cols = sorted(_columns(model.crop_x, model.crop_y, xs))
+    # Σ_y of the slice nodes: noise + the card's per-column decoder error (row by row, columns ascending)
+    err = model.vorticity_model_error
+    R_w = np.tile(VAR_W + (np.zeros(len(cols)) if err is None else err[cols]), len(model.crop_y))
+    # the column operator (decodes the columns' receptive field; equal to masked_vorticity to float32
+    # rounding: tests/estimator/test_columns.py)
     obs = ob.concat(pressure_observation(model, variance=1e-4 + model.cp_model_error, dtype=np.float64, M_max=M),
-                    ob.masked_vorticity(model.vorticity, mask, VAR_W, field_shape=model.field_shape))
+                    ob.column_vorticity(model.vorticity, cols, R_w, field_shape=model.field_shape))
     hmm = HMM(latent_dynamics(model, Q=model.Q, dtype=np.float64, M_max=M), obs,
               InitialEnsemble(model.xi_eq + 0.01, 1e-4), dt=model.forecast.dt)
     enkf = EnKF(variant=Variant.AUTO, dtype=np.float64)

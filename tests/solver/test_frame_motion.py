@@ -75,6 +75,7 @@ def spin_error(dx: float, t_end: float = 6.0) -> tuple[float, Solver]:
     cfg = SolverConfig(
         reynolds=re, dx=dx, domain=(-2.0, 2.0, -2.0, 2.0), crop=(-1.0, 1.0, -1.0, 1.0), start="rest",
         freestream=(0.0, 0.0), body=BodyConfig(kind="circle", size=2 * R),
+        wake=None,  # no stream to carry a wake out: the far-wake buffer does not apply
         # counter-clockwise spin Ω: α = −Ω t (nose-up angles turn clockwise)
         motion=MotionConfig(kind="table", table_t=(0.0, 20.0), table_alpha=(0.0, -omega_spin * 20.0),
                             pivot=(0.0, 0.0), alpha_rate_bound=omega_spin),

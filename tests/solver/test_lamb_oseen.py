@@ -21,7 +21,9 @@ def lamb_oseen(X, Y, t, xc=0.0, yc=0.0, U=1.0):
 
 
 def run(h: float) -> float:
-    cfg = SolverConfig(body=None, dx=h, domain=(-1.0, 1.6, -0.9, 0.9), crop=(-0.5, 1.0, -0.5, 0.5),
+    # wake None: the analytic vortex lives on the grid; the far-wake buffer (tests/solver/test_wake.py)
+    # would move its lateral skirt into blobs and out of this comparison
+    cfg = SolverConfig(body=None, dx=h, domain=(-1.0, 1.6, -0.9, 0.9), crop=(-0.5, 1.0, -0.5, 0.5), wake=None,
                        motion=MotionConfig(kind="fixed"), start="rest", dt=0.2 * h, t_final=T_END)
     X, Y = np.meshgrid(-1.0 + h * np.arange(int(round(2.6 / h)) + 1),
                        -0.9 + h * np.arange(int(round(1.8 / h)) + 1), indexing="ij")
@@ -40,7 +42,7 @@ def test_lamb_oseen_decay_and_advection_second_order():
 
 def test_free_vortex_keeps_its_circulation():
     h = 0.04
-    cfg = SolverConfig(body=None, dx=h, domain=(-1.0, 1.6, -0.9, 0.9), crop=(-0.5, 1.0, -0.5, 0.5),
+    cfg = SolverConfig(body=None, dx=h, domain=(-1.0, 1.6, -0.9, 0.9), crop=(-0.5, 1.0, -0.5, 0.5), wake=None,
                        motion=MotionConfig(kind="fixed"), start="rest", dt=0.01, t_final=0.2)
     X, Y = np.meshgrid(-1.0 + h * np.arange(66), -0.9 + h * np.arange(46), indexing="ij")
     s = Solver(cfg, initial_vorticity=lamb_oseen(X, Y, 0.0))

@@ -177,5 +177,6 @@ def test_cli_wake_option_picks_the_preset():
     def cfg(*extra):
         return build_config(make_parser().parse_args(["simulate", "--case", "fig4", *extra]))
 
-    assert cfg().wake is None and cfg("--wake", "drop").wake is None
-    assert cfg("--wake", "buffer").wake == DOMAIN_PRESETS["buffer"].wake is not None
+    assert cfg().wake == DOMAIN_PRESETS["buffer"].wake is not None  # the default: the buffer
+    assert cfg("--wake", "drop").wake is None  # the paper's rule (the value None must not read as "not given")
+    assert cfg("--wake", "buffer").wake == DOMAIN_PRESETS["buffer"].wake

@@ -1,9 +1,21 @@
 """The far-wake buffer (solver_fmu.wake, docs/wake.md): its pieces against their definitions."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from solver_fmu.config import DOMAIN_PRESETS, GustConfig, MotionConfig, SolverConfig, WakeConfig
+from solver_fmu.config import (
+    DEFAULT_WAKE,
+    DOMAIN_PRESETS,
+    GustConfig,
+    MotionConfig,
+    SolverConfig,
+    WakeConfig,
+    parse_wake,
+    wake_fields,
+    wake_parameter,
+)
 from solver_fmu.errors import ConfigError, StateError
 from solver_fmu.grid import Grid
 from solver_fmu.solver import Solver
@@ -131,7 +143,24 @@ def test_state_round_trip_and_errors():
         WakeConfig(every=0)
     # the presets: one definition; the paper's drops the vorticity, and old configs read as the paper's
     assert DOMAIN_PRESETS["paper"].wake is None and DOMAIN_PRESETS["buffer"].wake == WakeConfig()
-    assert SolverConfig().wake is None  # the default stays the paper's until the data is regenerated
+    assert SolverConfig().wake == DEFAULT_WAKE  # the buffer is the default; the paper's rule is the preset "paper"
     paper = SolverConfig(**DOMAIN_PRESETS["paper"].fields())
     assert "wake" not in paper.to_dict() and SolverConfig.from_dict(paper.to_dict()) == paper
     assert SolverConfig.from_dict(SolverConfig().to_dict()) == SolverConfig()
+
+
+def test_wake_parameter_text():
+    """The solver FMU's ``wake`` text and a card's ``grid.wake`` entry name the same rule both ways."""
+    assert parse_wake("buffer") == DEFAULT_WAKE and parse_wake("drop") is None
+    custom = WakeConfig(lateral=0.0, every=2)
+    assert parse_wake(wake_parameter(wake_fields(wake_parameter(dataclasses.asdict(custom))))) == custom
+    assert wake_parameter(None) == "drop" and wake_fields("drop") is None
+    for bad in ("", "Buffer", "[1, 2]", '{"every": 0}', '{"nonsense": 1}', "{"):
+        with pytest.raises(ConfigError, match="wake"):
+            parse_wake(bad)
+
+
+def test_buffer_needs_a_stream_along_x():
+    with pytest.raises(ConfigError, match="freestream"):
+        SolverConfig(freestream=(0.0, 0.0))
+    assert SolverConfig(freestream=(0.0, 0.0), wake=None).wake is None

@@ -259,8 +259,9 @@ PRESETS: dict[str, Preset] = {
             ParameterRange("t0", 0.1, 0.25, "c/U", "gust centre time t0"),
             ParameterRange("K", 0.5, 1.25, "1", "ramp pitch rate K = alpha_dot0 c / (2 U)"),
         ),
-        # a smaller domain and crop around the airfoil
-        solver_options={"domain": (-1.2, 2.4, -0.9, 0.9), "crop": (-1.0, 2.2, -0.7, 0.7)},
+        # a smaller domain and crop around the airfoil; 0.9 chords of wake leave no room for the
+        # far-wake buffer's bands, so vorticity is dropped at the edge (the paper's rule)
+        solver_options={"domain": (-1.2, 2.4, -0.9, 0.9), "crop": (-1.0, 2.2, -0.7, 0.7), "wake": None},
         description="test preset (minutes on 2 cores): Δx = 0.024 (the coarsest the solver "
                     "accepts for the NACA 0012), small domain, 3 cases of 40 snapshots, ramp "
                     "at t = 0.15, gusts at t₀ ∈ [0.1, 0.25], fast ramps K ∈ [0.5, 1.25]",

@@ -111,7 +111,10 @@ def grid_block(ds) -> dict:
             "sensor_fraction": fr, "sensor_fraction_source": src,
             "body_outline": outline,
             "reynolds": cfg.get("reynolds"), "dx": cfg.get("dx"), "domain": cfg.get("domain"),
-            "crop": cfg.get("crop"), "pivot": motion.get("pivot")}
+            "crop": cfg.get("crop"), "pivot": motion.get("pivot"),
+            # the far-wake buffer's WakeConfig fields, None: vorticity dropped at the domain's edge
+            # (a config written without the key predates the buffer: dropped)
+            "wake": cfg.get("wake")}
 
 
 def dataset_digest(dsx, ids: list[str]) -> str:

@@ -22,6 +22,7 @@ def split_metrics(nets: dict, forecast, data, norm: dict, ids: list[str], kinema
                   paths: dict, starts: dict, device) -> dict:
     eps_case, errs, trues = {}, {q: [] for q in ("cp", "cl", "cd", "alpha", "alpha_dot")}, \
         {q: [] for q in ("cp", "cl", "cd", "alpha", "alpha_dot")}
+    col_sq, n_snap = None, 0  # per crop column: Σ over snapshots and rows of (ŵ − w)², normalised
     for cid in ids:
         case = data.tensors[cid]
         xi = encode_case(nets, case, kinematics, device)
@@ -31,6 +32,9 @@ def split_metrics(nets: dict, forecast, data, norm: dict, ids: list[str], kinema
             w_hat = nets["decoder"](xi[a:a + 50].to(device))[:, 0]
             e.append((torch.linalg.vector_norm((w - w_hat).flatten(1), dim=1)
                       / torch.linalg.vector_norm(w.flatten(1), dim=1).clamp_min(1e-30)).cpu())
+            sq = ((w_hat - w).double() ** 2).sum(dim=(0, 1)).cpu()
+            col_sq = sq if col_sq is None else col_sq + sq
+            n_snap += int(w.shape[0]) * int(w.shape[1])
         eps_case[cid] = float(torch.cat(e).mean())
         loads = nets["loads"](xi.to(device)).cpu().double().numpy()
         for q, key in (("cp", "cp"), ("cl", "CL"), ("cd", "CD"), ("alpha", "alpha"),
@@ -49,6 +53,8 @@ def split_metrics(nets: dict, forecast, data, norm: dict, ids: list[str], kinema
         "epsilon_mean": float(np.mean(list(eps_case.values()))), "epsilon_per_case": eps_case,
         "cp_rmse": rmse["cp"].tolist(), "cp_range": rng["cp"].tolist(),
         "cp_rmse_fraction_of_range": (rmse["cp"] / np.maximum(rng["cp"], 1e-30)).tolist(),
+        # (nx,) mean squared decoder error per crop column, normalised vorticity (for observation_error)
+        "vorticity_mse_per_column": (col_sq / max(n_snap, 1)).tolist() if col_sq is not None else [],
     }
     for q in ("cl", "cd", "alpha", "alpha_dot"):
         out[f"{q}_rmse"] = float(rmse[q][0])
@@ -97,10 +103,18 @@ def observation_error(validation: dict, norm: dict) -> dict:
     std = np.asarray(norm["cp"]["std"], float)
     if rmse.shape != std.shape:
         raise ValueError(f"cp_rmse has {rmse.size} sensors, normalisation {std.size}")
-    return {"cp_variance": ((rmse / std) ** 2).tolist(), "units": "normalised Cp (normalisation.cp)",
-            "split": "validation", "n_cases": int(validation["n_cases"]),
-            "definition": "per sensor: mean over the validation snapshots of (Cp_head(encoder(truth)) - Cp)^2 "
-                          "/ std_cp^2; the estimator adds it to the sensor-noise variance"}
+    out = {"cp_variance": ((rmse / std) ** 2).tolist(), "units": "normalised Cp (normalisation.cp)",
+           "split": "validation", "n_cases": int(validation["n_cases"]),
+           "definition": "per sensor: mean over the validation snapshots of (Cp_head(encoder(truth)) - Cp)^2 "
+                         "/ std_cp^2; the estimator adds it to the sensor-noise variance"}
+    col = validation.get("vorticity_mse_per_column")
+    if col:  # the decoder's error on whole crop columns: what a vertical slice observes
+        out["vorticity_variance_per_column"] = [float(v) for v in col]
+        out["vorticity_units"] = "normalised vorticity (normalisation.vorticity)"
+        out["vorticity_definition"] = ("per crop column: mean over the validation snapshots and the column's "
+                                       "rows of (decoder(encoder(truth)) - omega)^2; the estimator adds it to "
+                                       "noise_variance_vorticity on that column's slice nodes")
+    return out
 
 
 def goals(m: dict) -> dict:

@@ -126,6 +126,8 @@ def train(data: str | os.PathLike, config: str | TrainConfig, out: str | os.Path
 
 
 def make_card(cfg, prep, ae, fc, q_info, metrics, starts, has_eq, t_data, t_q, device, dt) -> dict:
+    obs_error = observation_error(metrics["validation"], prep.norm)
+    metrics = {s: {k: v for k, v in m.items() if k != "vorticity_mse_per_column"} for s, m in metrics.items()}
     hw = {"machine": platform.machine(), "processor": platform.processor() or platform.machine(),
           "cpu_count": os.cpu_count(), "device": str(device)}
     if device.type == "cuda":
@@ -148,7 +150,7 @@ def make_card(cfg, prep, ae, fc, q_info, metrics, starts, has_eq, t_data, t_q, d
                      "window_start": {k: int(v) for k, v in starts.items()},
                      "equilibrium_term": has_eq, "equilibrium_note": prep.equilibrium_note},
         "process_noise": q_info,
-        "observation_error": observation_error(metrics["validation"], prep.norm),
+        "observation_error": obs_error,
         "initial_latent": {"source": ("encoded steady undisturbed reference" if has_eq else
                                       "first snapshot of the first training case (no steady reference)")},
         "noise_units": NOISE_UNITS,

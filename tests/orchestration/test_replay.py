@@ -34,7 +34,8 @@ def stored(tmp_path_factory, model_path):
 
     c, g = _case(), json.loads(_CARD.read_text())["grid"]
     cfg = SolverConfig(reynolds=g["reynolds"], dx=g["dx"], domain=tuple(g["domain"]), crop=tuple(g["crop"]),
-                       wake=parse_wake(wake_parameter(g.get("wake"))), motion=paper_ramp(c.K), gust=paper_gust(c.Dy, c.sigma, c.y0, c.t0), start="rest",
+                       wake=parse_wake(wake_parameter(g.get("wake"))), motion=paper_ramp(c.K),
+                       gust=paper_gust(c.Dy, c.sigma, c.y0, c.t0), start="rest",
                        t_final=STEPS * H, dt=H / 4, store_interval=H)
     return save_result(simulate(cfg), tmp_path_factory.mktemp("rec") / "case.nc")
 

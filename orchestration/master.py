@@ -92,12 +92,16 @@ class CosimCase:
     piv: str = "none"
     piv_sheet: str = "above"
     pressure: bool = True
+    process_noise_variance: float = 0.0  # 0: the card's Q; v > 0: Q = v·I (the shadow study's 1e−2)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "slices", slice_choice(self.slices))
         v = self.slice_noise_variance
         if not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
             raise CosimError(f"slice_noise_variance = {v!r}: expected a positive variance")
+        v = self.process_noise_variance
+        if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0):
+            raise CosimError(f"process_noise_variance = {v!r}: expected 0 (the card's Q) or a positive variance")
         if self.piv not in ("none", "full", "shadow"):
             raise CosimError(f"piv = {self.piv!r}: expected 'none', 'full' or 'shadow'")
         if self.piv_sheet not in ("above", "below"):
@@ -211,7 +215,8 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
                         "vorticity_std_file": std_file,
                         "vorticity_every": case.field_every, "slices": estimator_parameter(slice_xs),
                         "noise_variance_vorticity": case.slice_noise_variance,
-                        "model_error": bool(case.model_error), "piv_file": piv_file})
+                        "model_error": bool(case.model_error), "piv_file": piv_file,
+                        "process_noise_variance": float(case.process_noise_variance)})
         card = json.loads(est.string("card_summary"))
         digest = est.string("card_digest")
         h = float(est.real(["model_dt"])[0])

@@ -48,7 +48,7 @@ class LatentGustEstimator(Fmi2Slave):
         self._p = dict(model_path="", ensemble_size=200, variant="auto", noise_variance_cp=1e-4, inflation=1.0,
                        seed=0, initial_bias=0.01, initial_variance=1e-4, initial_latent="", vorticity_file="",
                        vorticity_std_file="", vorticity_every=1, model_error=True, slices="none",
-                       noise_variance_vorticity=1e-1, piv_file="")
+                       noise_variance_vorticity=1e-1, piv_file="", process_noise_variance=0.0)
         self._cp_in = np.zeros(N_SENSORS)
         self._slice_in = np.full((N_SLICES_MAX, N_SLICE_ROWS), np.nan)
         self._o = dict(C_L=(0.0, 0.0), C_D=(0.0, 0.0), alpha=(0.0, 0.0), alpha_dot=(0.0, 0.0),
@@ -70,6 +70,8 @@ class LatentGustEstimator(Fmi2Slave):
             "Cp units ((Cp - mean)/std with the card's constants; physical variance = value * std^2)")
         par("model_error", Boolean, "add the card's per-sensor representation error of the pressure head "
             "(observation_error.cp_variance, normalised Cp units) to noise_variance_cp (default true)")
+        par("process_noise_variance", Real, "process noise Q = value * I per forecast step (normalised latent units); "
+            "0 (default): the card's Q (process_noise.Q, estimated on the validation split)")
         par("inflation", Real, "multiplicative inflation of the analysis anomalies (1: none)")
         par("seed", Integer, "seed of the filter's random generator (initial ensemble, perturbations)")
         par("initial_bias", Real, "bias added to every component of the initial latent mean (normalised units)")
@@ -222,7 +224,9 @@ class LatentGustEstimator(Fmi2Slave):
                                      initial_variance=p["initial_variance"], initial_latent=init,
                                      model_error=bool(p["model_error"]), slices=slices,
                                      noise_variance_vorticity=p["noise_variance_vorticity"],
-                                     piv=bool(p["piv_file"]))
+                                     piv=bool(p["piv_file"]),
+                                     process_noise_variance=(float(p["process_noise_variance"])
+                                                             if p["process_noise_variance"] else None))
         model = load_model(folder)
         if model.n > N_LATENT_MAX:
             raise ConfigError("model latent_dim", model.n, f"≤ {N_LATENT_MAX} (the FMU's latent outputs)")

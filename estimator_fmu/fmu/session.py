@@ -59,6 +59,7 @@ class EstimatorSettings:
     slices: tuple[float, ...] = ()
     noise_variance_vorticity: float = 1e-1
     piv: bool = False
+    process_noise_variance: float | None = None  # None: the card's Q; a value v: Q = v·I (normalised latent units)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.ensemble_size, int) and 2 <= self.ensemble_size <= 100000):
@@ -82,6 +83,9 @@ class EstimatorSettings:
             raise ConfigError("seed", self.seed, "an integer ≥ 0")
         if not isinstance(self.model_error, bool):
             raise ConfigError("model_error", self.model_error, "True or False")
+        v = self.process_noise_variance
+        if v is not None and not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
+            raise ConfigError("process_noise_variance", v, "None (the card's Q) or a positive finite variance")
         if not isinstance(self.piv, bool):
             raise ConfigError("piv", self.piv, "True or False")
         if self.piv and xs:
@@ -130,7 +134,8 @@ class OnlineEstimator:
         mu = model.xi_eq if settings.initial_latent is None else np.asarray(settings.initial_latent, float)
         if mu.shape != (n,) or not np.all(np.isfinite(mu)):
             raise ConfigError("initial_latent", list(np.atleast_1d(mu)), f"{n} finite numbers (latent_dim)")
-        dyn = latent_dynamics(model, Q=model.Q, dtype=np.float64, M_max=M)
+        Q = model.Q if settings.process_noise_variance is None else settings.process_noise_variance * np.eye(n)
+        dyn = latent_dynamics(model, Q=Q, dtype=np.float64, M_max=M)
         obs = pressure_observation(model, variance=cp_variances(model, settings), dtype=np.float64, M_max=M)
         self.slice_columns: tuple[int, ...] = ()
         self._vidx = None

@@ -213,3 +213,29 @@ def test_decomposition_three_solver_runs(model_path, tmp_path, monkeypatch):
     assert all(n[r]["snapshots"] == 5 and len(n[r]["at"]) == 2 for r in decomposition.RUNS)
     for f in ("loads.png", "vorticity.png", "numbers.json", "summary.md"):
         assert (tmp_path / "decomposition" / f).stat().st_size > 0, f
+
+
+def test_shadow_experiment_end_to_end(fmus, model_path, tmp_path, monkeypatch):
+    """The shadow study's wiring on the fixture model standing in for the fixed-α one (3 cycles at
+    α = 20°, its domain widened for the gust's 3σ): both live runs, PIV with the shadow, figures."""
+    from dataclasses import replace
+
+    from orchestration.experiments import shadow
+
+    case_of = shadow.shadow_case
+    g = json.loads(_CARD.read_text())["grid"]
+    grid = {"reynolds": g["reynolds"], "dx": g["dx"], "domain": (-1.6, 2.4, -0.9, 0.9), "crop": g["crop"],
+            "wake": g.get("wake")}
+    monkeypatch.setattr(shadow, "shadow_case", lambda s, c, p: replace(case_of(s, c, p), grid=grid))
+    settings = Settings(model=model_path, fixed_model=model_path, fmus=Path(fmus["estimator"]).parent,
+                        t_final=3 * H, ensemble=20, field_every=1, start="rest", substeps=4)
+    c = shadow.shadow_case(settings, json.loads(_CARD.read_text()), True)
+    assert (c.piv, c.motion, c.initial_bias, c.initial_variance, c.process_noise_variance) == (
+        "shadow", "fixed", 0.5, 0.25, 1e-2)
+    o = Output(tmp_path / "shadow")
+    n = shadow.run(settings, o, progress=lambda s: None)
+    w, p = n["series"]["vorticity only"], n["series"]["vorticity + pressure"]
+    assert w["measured_nodes"] == p["measured_nodes"] > 0
+    assert len(p["epsilon_shadow"]) == 4 and np.isfinite(p["epsilon_shadow"][1:]).all()  # t = 0: at rest, no flow
+    for f in ("epsilon.png", "vorticity.png", "numbers.json", "summary.md"):
+        assert (tmp_path / "shadow" / f).stat().st_size > 0, f

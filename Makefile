@@ -9,7 +9,9 @@ export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 .PHONY: setup run fmus figures test test-fast test-slow bench data data-fixed train train-fixed lint clean
 
 #: the shipped model `make run` co-simulates with (issue 13 writes it)
-MODEL    ?= models/latentgust-cpu-v1
+MODEL    ?= models/latentgust-cpu-v2
+# kept in the shipped model's card (`note`): why its data was made and what it replaces
+TRAIN_NOTE = v2: dataset regenerated with the far-wake buffer as the solver default (issue 17, docs/wake.md; the card's grid.wake); replaces latentgust-cpu-v1, trained on the paper domain with vorticity dropped at the edge
 
 setup: $(STAMP)
 
@@ -59,7 +61,8 @@ data-fixed: setup
 
 # the shipped default model (cpu config, ≤ 2 h on 2 cores); rerun the same target to resume
 train: setup
-	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu --out models/latentgust-cpu-v1
+	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu --out models/latentgust-cpu-v2 \
+	  --note "$(TRAIN_NOTE)"
 
 train-fixed: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/fixed-alpha --config fixed-alpha --out models/latentgust-fixed-alpha-v1

@@ -20,7 +20,7 @@ from estimator_fmu.artifact import load_model
 from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
 from training.dataset import load_dataset
 
-MODEL, DATA = "models/latentgust-cpu-v1", "data/paper"
+MODEL, DATA = "models/latentgust-cpu-v2", "data/paper"
 GRID = list(itertools.product([True, False], [1, 10, 100, 1000], [1.0, 1.05]))
 
 

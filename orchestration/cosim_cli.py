@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-DEFAULT_MODEL = Path("models/latentgust-cpu-v1")
+DEFAULT_MODEL = Path("models/latentgust-cpu-v2")
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -49,7 +49,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     if not (args.model / "card.json").is_file():
         print(f"latentgust cosim: error: no trained model at {args.model} (expected card.json and "
               "weights.safetensors there). Train and export it first (issue 13: the CPU model goes to "
-              "models/latentgust-cpu-v1/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
+              "models/latentgust-cpu-v2/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
         return 2
     fmus = {n: args.fmus / f"{n}.fmu" for n in ("LatentGustSolver", "LatentGustEstimator")}
     missing = [str(p) for p in fmus.values() if not p.is_file()]

@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-DEFAULT_MODEL = Path("models/latentgust-cpu-v1")
+DEFAULT_MODEL = Path("models/latentgust-cpu-v2")
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:

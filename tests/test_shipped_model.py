@@ -4,6 +4,7 @@ paper's cases (the card copies them from the dataset, never re-derives them)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -11,9 +12,10 @@ import pytest
 
 from estimator_fmu.artifact import load_model
 from solver_fmu.cases import FIG5
+from solver_fmu.config import SolverConfig
 from solver_fmu.solver import Solver
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "latentgust-cpu-v1"
+SHIPPED = Path(__file__).resolve().parents[1] / "models" / "latentgust-cpu-v2"
 
 
 @pytest.fixture(scope="module")
@@ -30,6 +32,9 @@ def test_shipped_model_grid_is_the_solvers(model):
     np.testing.assert_array_equal(model.crop_y, solver.crop_y)
     np.testing.assert_allclose(model.sensor_fractions, solver.sensor_fractions, rtol=0, atol=1e-12)
     assert model.card["forecast"]["dt"] == pytest.approx(cfg.store_interval, rel=0.05)
+    # the data was made with the solver's default wake rule (the far-wake buffer), so `make run`
+    # drives the solver FMU with the rule the model learned
+    assert grid["wake"] == dataclasses.asdict(cfg.wake) and cfg.wake == SolverConfig().wake is not None
 
 
 def test_shipped_model_card_states_its_split_and_metrics(model):

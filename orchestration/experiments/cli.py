@@ -32,7 +32,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("which", nargs="?", default="all", choices=("all", *ORDER))
     p.add_argument("--out", type=Path, default=Path("results/experiments"))
-    p.add_argument("--model", type=Path, default=Path("models/latentgust-cpu-v1"))
+    p.add_argument("--model", type=Path, default=Path("models/latentgust-cpu-v2"))
     p.add_argument("--fixed-model", type=Path, default=Path("models/latentgust-fixed-alpha-v1"))
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
     p.add_argument("--data", type=Path, default=None, help="dataset of the test cases (default: the card's)")

@@ -42,7 +42,7 @@ class Settings:
     (6 convective times, the paper's 250 cycles); ``start``/``substeps`` go to the solver
     (``rest`` and a fixed substep count make small test runs cheap)."""
 
-    model: Path = Path("models/latentgust-cpu-v1")
+    model: Path = Path("models/latentgust-cpu-v2")
     fmus: Path = Path("build")
     data: Path | None = None
     fixed_model: Path = Path("models/latentgust-fixed-alpha-v1")

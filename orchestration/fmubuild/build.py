@@ -14,7 +14,7 @@ four fixes to what pythonfmu writes:
 3. ``<InitialUnknowns>`` lists the calculated parameters (FMI 2.0 §2.2.8);
 4. a non-finite Real ``start`` is spelled as XML Schema's ``NaN``/``INF``/``-INF``.
 
-Usage: ``python -m orchestration.fmubuild [--out build] [--model models/latentgust-cpu-v1]``.
+Usage: ``python -m orchestration.fmubuild [--out build] [--model models/latentgust-cpu-v2]``.
 """
 
 from __future__ import annotations

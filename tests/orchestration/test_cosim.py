@@ -173,7 +173,7 @@ def test_card_check_names_every_mismatch(model_path):
 def test_cosim_without_a_model_stops_with_a_clear_message(tmp_path, capsys):
     from orchestration.cli import main
 
-    code = main(["cosim", "--model", str(tmp_path / "models" / "latentgust-cpu-v1"), "--out", str(tmp_path / "r")])
+    code = main(["cosim", "--model", str(tmp_path / "models" / "latentgust-cpu-v2"), "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err
     assert code == 2 and "no trained model" in err and "No stand-in" in err
     assert not list(tmp_path.glob("r.*"))

@@ -30,6 +30,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-incomplete", action="store_true",
                    help="train on the finished cases of an unfinished dataset")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--note", default="", help="free text kept in the card's `note` (e.g. why the data was "
+                   "regenerated and which model this one replaces)")
     p.add_argument("--figure", type=Path, help="report figure path (default MODEL/report_SPLIT.png)")
     p.add_argument("--split", default="test", choices=["test", "validation"])
     p.set_defaults(func=cmd_train)
@@ -57,7 +59,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             print(f"latentgust train: --resume: no checkpoint in {work_dir(args.out)}", file=sys.stderr)
             return 2
         out = train(args.data, args.config, args.out, stage=args.stage, fresh=args.fresh,
-                    progress=not args.quiet, allow_incomplete=args.allow_incomplete)
+                    progress=not args.quiet, allow_incomplete=args.allow_incomplete, note=args.note)
         print(f"model → {out}")
         return 0
     except (TrainError, EstimatorError, DatasetError) as err:

@@ -1,7 +1,7 @@
 """The whole training run: data → autoencoder → forecast → Q → metrics → model folder.
 
     from training.train import pipeline
-    pipeline.train("data/paper", "cpu", "models/latentgust-cpu-v1")
+    pipeline.train("data/paper", "cpu", "models/latentgust-cpu-v2")
 
 Checkpoints and the JSON-lines log live in ``<out>.work/``; the same call resumes.
 """
@@ -59,8 +59,9 @@ def work_dir(out: Path) -> Path:
 
 def train(data: str | os.PathLike, config: str | TrainConfig, out: str | os.PathLike, *,
           stage: str = "all", fresh: bool = False, progress: bool = True,
-          allow_incomplete: bool = False) -> Path:
-    """Train (or resume) and write the model folder ``out`` (for stage ``noise``/``all``)."""
+          allow_incomplete: bool = False, note: str = "") -> Path:
+    """Train (or resume) and write the model folder ``out`` (for stage ``noise``/``all``).
+    ``note``: free text kept as the card's ``note`` (provenance a person should read)."""
     if stage not in STAGES:
         raise TrainConfigError("stage", stage, f"one of {STAGES}")
     cfg = get_config(config)
@@ -112,6 +113,8 @@ def train(data: str | os.PathLike, config: str | TrainConfig, out: str | os.Path
     cpu = {k: m.to("cpu") for k, m in nets.items()}
     card = make_card(cfg, prep, ae, fc, q_info, metrics, starts, xi_eq is not None, t_data, t_q,
                      device, dt)
+    if note:
+        card["note"] = str(note)
     model = TrainedModel(card=card, encoder=cpu["encoder"], decoder=cpu["decoder"],
                          loads=cpu["loads"], f_inv=cpu["f_inv"], forecast=step.to("cpu"), Q=Q,
                          xi_eq=xi_eq_np)

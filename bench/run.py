@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-MODULES = ("solver", "estimator", "dataset", "cosim")
+MODULES = ("solver", "estimator", "dataset", "cosim", "observation_cost")
 
 
 def main(argv: list[str] | None = None) -> int:

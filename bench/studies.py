@@ -54,8 +54,11 @@ def peak_gust_speed(sigma: float, dy: float, y0: float = 0.0, t0: float = 0.3, t
 
 def shedding_cylinder(dx: float, x_max: float, y_half: float, t_final: float,
                       delta: str = DeltaKind.SMOOTH3.value) -> SolverConfig:
-    """The slow tier's Re = 100 cylinder: offset by Δx/4 and kicked by a weak, wide transverse impulse."""
-    return SolverConfig(
+    """The slow tier's Re = 100 cylinder: offset by Δx/4 and kicked by a weak, wide transverse impulse.
+    Vorticity is dropped at the edge (``wake`` None), the rule the domain-size studies of
+    docs/verification.md were measured with; the far-wake buffer is checked against a large domain
+    on its own (tests/solver/test_wake_slow.py)."""
+    return SolverConfig(wake=None,
         body=BodyConfig(kind="circle", size=1.0, center=(0.0, dx / 4), delta=delta),
         motion=MotionConfig(kind="fixed", pivot=(0.0, 0.0)),
         domain=(-2.0, x_max, -y_half, y_half), dx=dx, start="rest", t_final=t_final,

@@ -73,10 +73,10 @@ class ColumnDecoder:
             raise ConfigError("columns", cols, f"crop column indices in [0, {self.field_shape[1]})")
         self.columns = tuple(cols)
         p = next(decoder.parameters())
-        self.dtype = p.dtype
+        self.dtype, self.device = p.dtype, p.device
         # the (h, w) entering and leaving every tail layer: one probe through the full decoder
         with torch.no_grad():
-            x = self.head(torch.zeros(1, self.head[0].in_features, dtype=self.dtype))
+            x = self.head(torch.zeros(1, self.head[0].in_features, dtype=self.dtype, device=self.device))
             self._shapes = []
             for m in self.tail:
                 self._check(m)
@@ -131,7 +131,7 @@ class ColumnDecoder:
 
     @torch.no_grad()
     def __call__(self, xi) -> torch.Tensor:
-        xi = torch.as_tensor(xi, dtype=self.dtype)
+        xi = torch.as_tensor(xi, dtype=self.dtype, device=self.device)
         z = self.head(xi)
         outs = [self._run(z, plan) for plan in self._plans]
         return torch.cat(outs, dim=-1)[:, 0]
@@ -145,15 +145,15 @@ class ColumnDecoder:
                 first = a + 1 - pl  # the column of y[..., 0]
                 x = y[..., c - first:d - first]
             elif isinstance(m, nn.Upsample) and m.mode == "nearest":
-                rows = torch.as_tensor(_nearest_src(h_out, h_in, self._scale(m)))
-                cols = torch.as_tensor(_nearest_src(w_out, w_in, self._scale(m))[c:d] - a)
+                rows = torch.as_tensor(_nearest_src(h_out, h_in, self._scale(m)), device=x.device)
+                cols = torch.as_tensor(_nearest_src(w_out, w_in, self._scale(m))[c:d] - a, device=x.device)
                 x = x.index_select(-2, rows).index_select(-1, cols)
             elif isinstance(m, nn.Upsample):
                 y = F.interpolate(x, size=(h_out, b - a), mode="bilinear", align_corners=False)  # rows only
                 i0, i1, lam = _bilinear_src(w_out, w_in)
-                lam = torch.as_tensor(lam[c:d], dtype=x.dtype)
-                x = (y.index_select(-1, torch.as_tensor(i0[c:d] - a)) * (1 - lam)
-                     + y.index_select(-1, torch.as_tensor(i1[c:d] - a)) * lam)
+                lam = torch.as_tensor(lam[c:d], dtype=x.dtype, device=x.device)
+                x = (y.index_select(-1, torch.as_tensor(i0[c:d] - a, device=x.device)) * (1 - lam)
+                     + y.index_select(-1, torch.as_tensor(i1[c:d] - a, device=x.device)) * lam)
             elif isinstance(m, nn.PixelShuffle):
                 y = m(x)
                 first = a * m.upscale_factor

@@ -135,7 +135,7 @@ def _torch_eval(module: nn.Module, E: np.ndarray, batch: int) -> np.ndarray:
     out = []
     with torch.no_grad():
         for i in range(0, E.shape[0], batch):
-            xb = torch.as_tensor(np.ascontiguousarray(E[i:i + batch]), dtype=p.dtype)
+            xb = torch.as_tensor(np.ascontiguousarray(E[i:i + batch]), dtype=p.dtype, device=p.device)
             out.append(module(xb).reshape(xb.shape[0], -1).cpu().numpy())
     return np.concatenate(out).astype(E.dtype, copy=False)
 

@@ -75,7 +75,8 @@ def test_cylinder_re40_steady_drag_and_recirculation_length():
     # force read 1.530 in the small domain: 3 % low at this a = νΔt/Δx² (0.5 then, 0.3 now).
     cfg = SolverConfig(body=BodyConfig(kind="circle", size=1.0), reynolds=40.0,
                        motion=MotionConfig(kind="fixed", pivot=(0.0, 0.0)),
-                       domain=(-2.0, 16.0, -4.0, 4.0), dx=0.04, start="rest", t_final=40.0)
+                       domain=(-2.0, 16.0, -4.0, 4.0), dx=0.04, start="rest", t_final=40.0,
+                       wake=None)  # the rule the domain numbers above were measured with
     s = Solver(cfg)
     s.advance(40.0)
     cl, cd = s.coefficients()

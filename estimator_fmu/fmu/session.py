@@ -145,7 +145,7 @@ class OnlineEstimator:
             ny, nx = model.field_shape
             obs = concat(obs, masked_vorticity(model.vorticity, np.ones((ny, nx), bool),
                                                vorticity_variances(model, settings, range(nx)),
-                                               batch=settings.ensemble_size, name="piv",
+                                               name="piv",  # batches of 16: faster than one of M
                                                field_shape=model.field_shape))
         obs = Observation(_SameEnsemble(obs.h), obs.d, obs.R, obs.blocks)
         self.hmm = HMM(dyn, obs, InitialEnsemble(mu + settings.initial_bias, settings.initial_variance),

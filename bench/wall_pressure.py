@@ -31,9 +31,14 @@ from solver_fmu.motion import rotation
 from solver_fmu.run import start_state, steady_state
 from solver_fmu.solver import Solver
 
+#: The study's wake rule: the paper's (vorticity dropped at the edge), the one its stored Δx = 0.01
+#: reference was computed with (tests/fixtures/wall_pressure_dx001.json). The wall-pressure error
+#: is the leading edge's, not the far wake's; the default far-wake buffer adds the blobs' pressure
+#: (−∂φ_b/∂t, ≈ 1e−3 in Cp: docs/wake.md) and would only shift every grid alike.
+STUDY_WAKE = None
 #: The slow tier's pitch + gust case (tests/solver/test_slow_physics.py) and its window.
 PITCH_GUST = SolverConfig(motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.5),
-                          gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05))
+                          gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05), wake=STUDY_WAKE)
 PITCH_GUST_WINDOW = (0.2, 1.5)
 #: The Fig. 4 gust passage.
 FIG4_WINDOW = (0.8, 1.6)
@@ -42,11 +47,6 @@ FINE_RELAX = 4.0
 #: The fixed Δt of the grid study (the same on every grid: the time error does not mix in;
 #: Δt/2 changes the Fig. 4 C_L by 0.06 % at the default Δt ≈ 0.0024, docs/verification.md).
 STUDY_DT = 0.0012
-#: The study's wake rule: the paper's (vorticity dropped at the edge), the one its stored Δx = 0.01
-#: reference was computed with (tests/fixtures/wall_pressure_dx001.json). The wall-pressure error
-#: is the leading edge's, not the far wake's; the default far-wake buffer adds the blobs' pressure
-#: (−∂φ_b/∂t, ≈ 1e−3 in Cp: docs/wake.md) and would only shift every grid alike.
-STUDY_WAKE = None
 
 #: Wall rules: probe depths (in Δx) and the extrapolation weights to the wall.
 PROBE_RULES = {"lin23": ((2.0, 3.0), (3.0, -2.0)),        # today's sensor rule
@@ -194,7 +194,7 @@ def case_run(case: str, dx: float, fractions: np.ndarray, forces: bool = True, p
         s = fine_start(FIG4(dx=dx, dt=STUDY_DT, t_final=FIG4_WINDOW[1], wake=STUDY_WAKE))
         out = record(s, np.arange(FIG4_WINDOW[0], FIG4_WINDOW[1] + 1e-9, 0.024), fractions, forces, profile)
     elif case == "pitch-gust":
-        s = fine_start(PITCH_GUST.replace(dx=dx, wake=STUDY_WAKE))
+        s = fine_start(PITCH_GUST.replace(dx=dx))
         out = record(s, np.arange(PITCH_GUST_WINDOW[0], PITCH_GUST_WINDOW[1] + 1e-9, 0.05), fractions, forces,
                      profile)
     else:

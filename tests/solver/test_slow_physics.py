@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bench.studies import cylinder_sequenced, disc_momentum, disc_terms, shedding_cylinder, strouhal
-from bench.wall_pressure import FIG4_WINDOW, PITCH_GUST, PITCH_GUST_WINDOW
+from bench.wall_pressure import FIG4_WINDOW, PITCH_GUST, PITCH_GUST_WINDOW, STUDY_WAKE
 from solver_fmu.cases import FIG4
 from solver_fmu.config import BodyConfig, MotionConfig, SolverConfig
 from solver_fmu.run import simulate
@@ -253,7 +253,7 @@ def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
 def test_fig4_gust_passage_surface_traction_matches_forcing():
     from solver_fmu.run import start_state
 
-    s = start_state(Solver(FIG4(t_final=FIG4_WINDOW[1])))
+    s = start_state(Solver(FIG4(t_final=FIG4_WINDOW[1], wake=STUDY_WAKE)))  # the wall-pressure study's rule
     t, err = traction_gaps(s, np.arange(FIG4_WINDOW[0], FIG4_WINDOW[1] + 1e-9, 0.048))
     k = int(np.argmax(err))
     print(f"Fig. 4 gust passage, t ∈ [{t[0]:.2f}, {t[-1]:.2f}]: traction vs forcing up to {err[k]:.4f} "

@@ -16,8 +16,6 @@ bilinear Upsample (align_corners False). Anything else is refused at constructio
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -168,10 +166,3 @@ class ColumnDecoder:
         """Columns computed at the widest stage, summed over the columns (the cost measure)."""
         return int(sum(max(b - a for (a, b), _ in plan) for plan in self._plans))
 
-
-def column_cost_ratio(decoder: nn.Module, columns, field_shape) -> float:
-    """Share of the full decode's conv work the windows need (a rough planning figure)."""
-    cd = ColumnDecoder(decoder, columns, field_shape)
-    full = sum(w_out for (_, _), (_, w_out) in cd._shapes)
-    part = sum(d - c for plan in cd._plans for _, (c, d) in plan)
-    return part / max(full, 1) if not math.isnan(part) else float("nan")

@@ -322,23 +322,25 @@ class PivSensor:
 
     def __init__(self, card: dict, case: CosimCase, std: float):
         from solver_fmu.bodies import make_body
-        from solver_fmu.config import BodyConfig
+        from solver_fmu.config import BodyConfig, MotionConfig
 
-        c0, c2, dx = float(card["crop"][0]), float(card["crop"][2]), float(card["dx"])
-        self.x = c0 + dx * np.arange(int(card["crop_nx"]))
-        self.y = c2 + dx * np.arange(int(card["crop_ny"]))
-        self.outline = make_body(BodyConfig(), dx).points
-        self.pivot = tuple(card.get("pivot") or (0.25, 0.0))
+        # the card's crop nodes and pivot (the estimator FMU's card_summary), never re-derived
+        self.x, self.y = np.asarray(card["crop_x"], float), np.asarray(card["crop_y"], float)
+        self.outline = make_body(BodyConfig(), float(card["dx"])).points
+        # cards older than the pivot entry were trained with the solver's default pivot
+        self.pivot = tuple(card["pivot"]) if card.get("pivot") is not None else MotionConfig().pivot
         self.case, self.std = case, float(std)
         self.rng = np.random.default_rng(case.slice_sensor_seed)
-        self.n_measured = 0
+        self._mask_at: tuple[float, np.ndarray] | None = None  # (α, mask): α is fixed in the shadow study
 
     def mask(self, alpha: float) -> np.ndarray:
         from estimator_fmu.observations import piv_mask
 
         if self.case.piv == "full":
             return np.ones((len(self.y), len(self.x)), bool)
-        return piv_mask(self.x, self.y, self.outline, self.pivot, alpha, self.case.piv_sheet)
+        if self._mask_at is None or self._mask_at[0] != alpha:
+            self._mask_at = (alpha, piv_mask(self.x, self.y, self.outline, self.pivot, alpha, self.case.piv_sheet))
+        return self._mask_at[1]
 
     def write(self, path: str, truth: np.ndarray, alpha: float) -> None:
         from solver_fmu.files import atomic_path
@@ -349,7 +351,6 @@ class PivSensor:
         f = truth + self.std * self.rng.standard_normal(truth.shape)
         m = self.mask(alpha)
         f[~m] = np.nan
-        self.n_measured = int(m.sum())
         with atomic_path(path) as tmp:
             np.save(tmp, f)
 

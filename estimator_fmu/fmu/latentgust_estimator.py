@@ -137,8 +137,9 @@ class LatentGustEstimator(Fmi2Slave):
         calc("latent_dim", Integer, "latent dimension n of the model")
         calc("model_dt", Real, "the model's forecast step: the communication step to use", "c/U_inf")
         calc("card_digest", String, "sha256 (16 hex digits) of the model card")
-        calc("card_summary", String, "JSON: the card's reynolds, dx, crop, crop_nx, crop_ny, sensor_fraction, dt, "
-             "name, cp_std, vorticity_scale (what a master checks against the solver)")
+        calc("card_summary", String, "JSON: the card's reynolds, dx, domain, wake, crop, crop_nx, crop_ny, crop_x, "
+             "crop_y, pivot, sensor_fraction, dt, name, cp_std, vorticity_scale (what a master checks against the "
+             "solver and builds its sensors from)")
         calc("n_slices", Integer, "number of vorticity slices assimilated (the slices parameter)")
         for j in range(N_SLICES_MAX):
             self._reg(Real(f"slice_x[{j + 1}]", causality=CALC, variability=Fmi2Variability.fixed,

@@ -106,7 +106,7 @@ def cp_variances(model, settings: EstimatorSettings) -> np.ndarray:
     return R
 
 
-def vorticity_variances(model, settings: EstimatorSettings, columns) -> np.ndarray | float:
+def vorticity_variances(model, settings: EstimatorSettings, columns) -> np.ndarray:
     """Σ_y of the slice nodes (normalised units), in the operator's order (row by row, columns
     ascending): the sensor noise, plus the decoder's per-column representation error from the
     card when ``settings.model_error`` and the card has it (older cards: the noise alone)."""
@@ -279,7 +279,9 @@ def card_summary(card: dict) -> dict:
             "domain": [float(v) for v in g["domain"]],
             "pivot": [float(v) for v in g["pivot"]] if g.get("pivot") is not None else None,
             "wake": g.get("wake"),  # WakeConfig fields; None (or absent: a card older than the buffer): dropped
-            "crop_nx": len(g["x"]), "crop_ny": len(g["y"]), "sensor_fraction": [float(v) for v in g["sensor_fraction"]],
+            "crop_nx": len(g["x"]), "crop_ny": len(g["y"]),
+            "crop_x": [float(v) for v in g["x"]], "crop_y": [float(v) for v in g["y"]],
+            "sensor_fraction": [float(v) for v in g["sensor_fraction"]],
             "dt": float(card["forecast"]["dt"]), "name": card.get("name", ""),
             "cp_std": [float(v) for v in card["normalisation"]["cp"]["std"]],
             "vorticity_scale": float(card["normalisation"]["vorticity"]["scale"])}

@@ -68,3 +68,13 @@ def test_grid_is_copied_from_the_dataset(dataset):
     card_grid = json.loads((FIXTURE / "card.json").read_text())["grid"]
     assert p.grid["x"] == card_grid["x"] and p.grid["y"] == card_grid["y"]
     assert p.grid["crop"] == [-1.0, 2.2, -0.7, 0.7] and p.grid["dx"] == 0.024
+
+
+def test_card_records_the_dataset_relative_to_the_working_directory(dataset, monkeypatch):
+    """A card made in one clone stays valid in another: beneath the working directory the path is
+    relative (and resolves back to the folder), elsewhere it is absolute."""
+    monkeypatch.chdir(dataset.parent)
+    block = tdata.prepare(dataset).dataset_block
+    assert block["path"] == dataset.name and Path(block["path"]).resolve() == dataset.resolve()
+    monkeypatch.chdir(dataset)  # the folder itself is not beneath its own child
+    assert tdata.portable_path(dataset.parent / "elsewhere") == str((dataset.parent / "elsewhere").resolve())

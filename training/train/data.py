@@ -185,6 +185,17 @@ def _dt_store(dsx, train: list[str], ids: list[str]) -> dict:
             "dt_store_note": "forecast dt = mean dt_store over the train split"}
 
 
+def portable_path(path: str | Path) -> str:
+    """The dataset folder as the card records it: relative to the working directory (the repository root
+    for ``make train``) when it lies beneath it, so the card stays valid in another clone; absolute
+    otherwise. Readers resolve a relative path against their working directory."""
+    full = Path(path).resolve()
+    try:
+        return full.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(full)
+
+
 def prepare(path: str | Path, max_train_cases: int | None = None, allow_incomplete: bool = False,
             split_seed: int = 0, progress: bool = False) -> Prepared:
     from training.dataset import load_dataset
@@ -214,7 +225,7 @@ def prepare(path: str | Path, max_train_cases: int | None = None, allow_incomple
     shapes = {tuple(tensors[c]["vorticity"].shape) for c in ids}
     if len(shapes) != 1:
         raise TrainDataError(f"cases have different (time, ny, nx) {sorted(shapes)}")
-    block = {"path": str(Path(path).resolve()), "digest": dataset_digest(dsx, ids),
+    block = {"path": portable_path(path), "digest": dataset_digest(dsx, ids),
              "preset": (dsx.preset or {}).get("name"),
              "solver_version": sorted({dsx.jobs[c].get("solver_version") for c in ids}),
              "n_cases": len(ids), "n_snapshots": int(next(iter(shapes))[0]),

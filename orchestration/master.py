@@ -249,7 +249,8 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
         rows, fields = _Rows(), _Fields()
         slice_rows = []
 
-        def sample(k: int, reading: np.ndarray, sl_truth=None, sl_reading=None) -> None:
+        def sample(k: int, reading: np.ndarray, sl_truth=None, sl_reading=None, crop=None) -> None:
+            """One row of the record; ``crop`` is the truth crop when the caller has already read it."""
             if ks:
                 slice_rows.append((sl_truth.reshape(ks, ny),
                                    np.full((ks, ny), np.nan) if sl_reading is None else sl_reading.reshape(ks, ny)))
@@ -262,7 +263,8 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             rows.add(k * h, truth, reading, e)
             snap = None
             if k % case.field_every == 0 and Path(crop_file).exists():  # both FMUs write at k = 0 too
-                snap = (np.load(crop_file), np.load(est_file) if Path(est_file).exists() else None)
+                snap = (np.load(crop_file) if crop is None else crop,
+                        np.load(est_file) if Path(est_file).exists() else None)
                 fields.add(k * h, *snap, np.load(std_file) if std_file and Path(std_file).exists() else None)
             if recorder is not None:
                 recorder.step(k * h, truth, reading, e, snap)
@@ -281,15 +283,17 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             solver.do_step(t, h)
             reading = sensors.read(solver.real(CP), rng)
             sl_truth, sl_reading = read_slices()
+            crop = None
             if piv is not None:  # the field after the solver's step, written before the estimator's
-                piv.write(piv_file, np.load(crop_file), float(solver.real(["alpha"])[0]))
+                crop = np.load(crop_file)
+                piv.write(piv_file, crop, float(solver.real(["alpha"])[0]))
             if case.order == "gauss-seidel":
                 est.set(dict(zip(CP, reading if case.pressure else np.full(N_SENSORS, np.nan), strict=True)))
                 if ks:
                     est.set(dict(zip(est_sl, sl_reading, strict=True)))
             est.do_step(t, h)
             previous = (reading, sl_reading)
-            sample(k, reading, sl_truth, sl_reading)
+            sample(k, reading, sl_truth, sl_reading, crop)
             if progress is not None:
                 progress(k, n_steps)
         t_end = time.perf_counter()

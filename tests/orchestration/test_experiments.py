@@ -237,5 +237,22 @@ def test_shadow_experiment_end_to_end(fmus, model_path, tmp_path, monkeypatch):
     w, p = n["series"]["vorticity only"], n["series"]["vorticity + pressure"]
     assert w["measured_nodes"] == p["measured_nodes"] > 0
     assert len(p["epsilon_shadow"]) == 4 and np.isfinite(p["epsilon_shadow"][1:]).all()  # t = 0: at rest, no flow
-    for f in ("epsilon.png", "vorticity.png", "numbers.json", "summary.md"):
+    assert 0 < n["measured_share"] < 1 and set(n["series"]) == {"vorticity only", "vorticity + pressure", "true decoded"}
+    # the paper's instants lie after this 3-cycle run: the nearest snapshot, once; the early window is empty
+    assert len(n["instants"]["t"]) == 1 and n["instants"]["difference_over_max_vorticity"][0] >= 0
+    assert n["claims"]["adding the pressure lowers the early C_L error (t₀ to t₀ + 0.3)"].startswith("not evaluated")
+    for f in ("loads.png", "epsilon.png", "vorticity.png", "numbers.json", "summary.md"):
         assert (tmp_path / "shadow" / f).stat().st_size > 0, f
+
+
+def test_shadow_windows_and_instants_by_hand():
+    """The early/after lift windows skip cycle 0 and are half-open; the instants map to distinct
+    nearest snapshots."""
+    from orchestration.experiments.shadow import nearest, window_rmse
+
+    t = np.arange(6) * 0.1
+    a, b = np.array([9.0, 1, 2, 3, 4, 5]), np.zeros(6)
+    assert window_rmse(t, a, b, 0.0, 0.25) == pytest.approx(np.sqrt((1 + 4) / 2))  # cycles 1, 2 (not 0)
+    assert window_rmse(t, a, b, 0.25, 1.0) == pytest.approx(np.sqrt((9 + 16 + 25) / 3))
+    assert np.isnan(window_rmse(t, a, b, 2.0, 3.0))
+    assert nearest(t, (0.21, 0.19, 0.52, 9.0)) == [2, 5]

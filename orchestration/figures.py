@@ -99,14 +99,25 @@ def to_dataset(res: CosimResult):
 
     import xarray as xr
 
+    from solver_fmu.schema import UNITS
+
     data = {f"true_{q}": ("t", res.truth[q]) for q in LOADS}
     data.update({f"{q}_{s}": ("t", res.estimate[f"{q}_{s}"]) for q in LOADS for s in ("mean", "std")})
     data.update(true_Cp=(("t", "sensor"), res.truth["Cp"]), reading_Cp=(("t", "sensor"), res.readings),
                 Cp_mean=(("t", "sensor"), res.estimate["Cp_mean"]), Cp_std=(("t", "sensor"), res.estimate["Cp_std"]),
                 innovation_rms=("t", res.estimate["innovation_rms"]), spread=("t", res.estimate["spread"]))
-    ds = xr.Dataset(data, coords={"t": res.t, "sensor": np.arange(1, 12)})
+    coords = {"t": res.t, "sensor": np.arange(1, 12)}
+    if "n_assimilated" in res.estimate:
+        data["n_assimilated"] = ("t", np.asarray(res.estimate["n_assimilated"], np.int32))
+    if res.slice_truth is not None and len(res.slice_x):
+        data.update(true_slice_vorticity=(("t", "slice_x", "slice_y"), res.slice_truth),
+                    reading_slice_vorticity=(("t", "slice_x", "slice_y"), res.slice_readings))
+        coords.update(slice_x=np.asarray(res.slice_x, float),
+                      slice_y=np.asarray(res.card.get("crop_y", np.arange(res.slice_truth.shape[2])), float))
+    ds = xr.Dataset(data, coords=coords)
     for v in ds.data_vars:
-        ds[v].attrs["units"] = "rad" if "alpha" in v and "dot" not in v else "rad U_inf/c" if "alpha_dot" in v else "1"
+        ds[v].attrs["units"] = ("rad" if "alpha" in v and "dot" not in v else "rad U_inf/c" if "alpha_dot" in v
+                                else UNITS["vorticity"] if "slice_vorticity" in v else "1")
     ds["t"].attrs["units"] = "c/U_inf"
     ds.attrs.update({"title": "LatentGust co-simulation summary", "case": json.dumps(asdict(res.case)),
                      "card_digest": res.card_digest, "errors": json.dumps(errors(res)),

@@ -245,12 +245,14 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             return truth, slice_sensors.read(truth, rng_sl)
         n_steps = int(round(case.t_final / h))
         if recorder is not None:
-            recorder.begin({"case": asdict(case), "card_digest": digest, "card": card, "dt": h})
+            recorder.begin({"case": asdict(case), "card_digest": digest, "card": card, "dt": h,
+                            "slice_x": list(slice_xs), "piv": case.piv})
         rows, fields = _Rows(), _Fields()
         slice_rows = []
 
-        def sample(k: int, reading: np.ndarray, sl_truth=None, sl_reading=None, crop=None) -> None:
-            """One row of the record; ``crop`` is the truth crop when the caller has already read it."""
+        def sample(k: int, reading: np.ndarray, sl_truth=None, sl_reading=None, crop=None, piv_field=None) -> None:
+            """One row of the record; ``crop`` is the truth crop when the caller has already read it,
+            ``piv_field`` the PIV reading of this step (recorded only)."""
             if ks:
                 slice_rows.append((sl_truth.reshape(ks, ny),
                                    np.full((ks, ny), np.nan) if sl_reading is None else sl_reading.reshape(ks, ny)))
@@ -267,7 +269,9 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
                         np.load(est_file) if Path(est_file).exists() else None)
                 fields.add(k * h, *snap, np.load(std_file) if std_file and Path(std_file).exists() else None)
             if recorder is not None:
-                recorder.step(k * h, truth, reading, e, snap)
+                sl = None if not ks else (sl_truth.reshape(ks, ny), np.full((ks, ny), np.nan) if sl_reading is None
+                                          else sl_reading.reshape(ks, ny))
+                recorder.step(k * h, truth, reading, e, snap, slices=sl, piv=piv_field)
 
         sample(0, np.full(N_SENSORS, np.nan), solver.real(sol_sl) if ks else None)
         # Jacobi: every unit steps from the values of the previous point (the solver's initial
@@ -283,17 +287,17 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             solver.do_step(t, h)
             reading = sensors.read(solver.real(CP), rng)
             sl_truth, sl_reading = read_slices()
-            crop = None
+            crop = piv_field = None
             if piv is not None:  # the field after the solver's step, written before the estimator's
                 crop = np.load(crop_file)
-                piv.write(piv_file, crop, float(solver.real(["alpha"])[0]))
+                piv_field = piv.write(piv_file, crop, float(solver.real(["alpha"])[0]))
             if case.order == "gauss-seidel":
                 est.set(dict(zip(CP, reading if case.pressure else np.full(N_SENSORS, np.nan), strict=True)))
                 if ks:
                     est.set(dict(zip(est_sl, sl_reading, strict=True)))
             est.do_step(t, h)
             previous = (reading, sl_reading)
-            sample(k, reading, sl_truth, sl_reading, crop)
+            sample(k, reading, sl_truth, sl_reading, crop, piv_field)
             if progress is not None:
                 progress(k, n_steps)
         t_end = time.perf_counter()
@@ -346,7 +350,8 @@ class PivSensor:
             self._mask_at = (alpha, piv_mask(self.x, self.y, self.outline, self.pivot, alpha, self.case.piv_sheet))
         return self._mask_at[1]
 
-    def write(self, path: str, truth: np.ndarray, alpha: float) -> None:
+    def write(self, path: str, truth: np.ndarray, alpha: float) -> np.ndarray:
+        """Write the reading of ``truth`` to ``path`` (``.npy``, atomically) and return it."""
         from solver_fmu.files import atomic_path
 
         truth = np.asarray(truth, np.float64)
@@ -357,6 +362,7 @@ class PivSensor:
         f[~m] = np.nan
         with atomic_path(path) as tmp:
             np.save(tmp, f)
+        return f
 
 
 class _Rows:

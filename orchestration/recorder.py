@@ -14,7 +14,14 @@ topic                  schema                     content
 /estimate/health       latentgust.Health          innovation_rms, spread
 /truth/vorticity       foxglove.Grid              crop, float32, every ``field_every`` steps
 /estimate/vorticity    foxglove.Grid              decoded mean vorticity, same times
+/truth/slices          latentgust.Slices          solver vorticity on the slices (runs with slices)
+/sensors/slices        latentgust.Slices          their readings (null = dropped)
+/sensors/piv           foxglove.Grid              the PIV field the estimator assimilated: noise,
+                                                  NaN on the body and its shadow (runs with PIV)
 =====================  =========================  ================================================
+
+``/estimate/health`` also carries ``n_assimilated``, the observations the analysis used (Cp sensors
+plus slice or PIV nodes).
 
 A metadata record ``latentgust`` holds the case, the model-card digest and summary, the
 software versions and the wall-clock start time. The file is written under a temporary name
@@ -46,7 +53,11 @@ SCHEMAS = {
     "latentgust.PressureEstimate": {"type": "object", "properties": {"t": _NUM, "mean": {"type": "array"},
                                                                      "std": {"type": "array"}}},
     "latentgust.Health": {"type": "object", "properties": {"t": _NUM, "innovation_rms": {"type": ["number", "null"]},
-                                                           "spread": _NUM}},
+                                                           "spread": _NUM, "n_assimilated": {"type": "integer"}}},
+    # vorticity on vertical slices: x of each slice, y of its nodes (the crop's rows), values[slice][node]
+    "latentgust.Slices": {"type": "object", "properties": {
+        "t": _NUM, "x": {"type": "array", "items": _NUM}, "y": {"type": "array", "items": _NUM},
+        "values": {"type": "array", "items": {"type": "array", "items": {"type": ["number", "null"]}}}}},
     # Foxglove's well-known Grid schema (the fields this recorder fills)
     "foxglove.Grid": {"type": "object", "properties": {
         "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
@@ -60,6 +71,9 @@ TOPICS = {"/truth/loads": "latentgust.Loads", "/truth/cp": "latentgust.Pressure"
           "/estimate/loads": "latentgust.LoadsEstimate", "/estimate/cp": "latentgust.PressureEstimate",
           "/estimate/health": "latentgust.Health", "/truth/vorticity": "foxglove.Grid",
           "/estimate/vorticity": "foxglove.Grid"}
+#: registered only when the run has slices / PIV
+SLICE_TOPICS = {"/truth/slices": "latentgust.Slices", "/sensors/slices": "latentgust.Slices"}
+PIV_TOPICS = {"/sensors/piv": "foxglove.Grid"}
 LOADS = ("C_L", "C_D", "alpha", "alpha_dot")
 
 
@@ -100,8 +114,12 @@ class McapRecorder:
         w.start(profile="", library=f"latentgust {__version__}")
         schema_ids = {name: w.register_schema(name=name, encoding="jsonschema", data=json.dumps(s).encode())
                       for name, s in SCHEMAS.items()}
+        self._slice_x = [float(x) for x in meta.get("slice_x", ())]
+        self._slice_y = [float(y) for y in meta["card"].get("crop_y", ())]
+        topics = {**TOPICS, **(SLICE_TOPICS if self._slice_x else {}),
+                  **(PIV_TOPICS if meta.get("piv", "none") != "none" else {})}
         self._ch = {topic: w.register_channel(topic=topic, message_encoding="json", schema_id=schema_ids[s])
-                    for topic, s in TOPICS.items()}
+                    for topic, s in topics.items()}
         self._crop = meta["card"]["crop"]
         self.dx = self.dx or meta["card"]["dx"]
         versions = {"latentgust": __version__, "python": platform.python_version()}
@@ -134,7 +152,15 @@ class McapRecorder:
                 "fields": [{"name": "vorticity", "offset": 0, "type": 7}],  # 7 = FLOAT32
                 "data": base64.b64encode(a.tobytes()).decode()}
 
-    def step(self, t: float, truth: dict, reading: np.ndarray, est: dict, fields=None) -> None:
+    def _slices(self, t: float, values: np.ndarray) -> dict:
+        return {"t": t, "x": self._slice_x, "y": self._slice_y,
+                "values": [[_num(v) for v in column] for column in np.asarray(values, float)]}
+
+    def step(self, t: float, truth: dict, reading: np.ndarray, est: dict, fields=None, slices=None,
+             piv: np.ndarray | None = None) -> None:
+        """One communication point. ``fields``: (true crop, estimated crop or None) on snapshot steps;
+        ``slices``: (truth, reading), each (slices, nodes), when the run has slices; ``piv``: the
+        PIV field assimilated at this step."""
         self._put("/truth/loads", t, {"t": t, **{q: float(truth[q]) for q in LOADS}})
         self._put("/truth/cp", t, {"t": t, "Cp": [float(v) for v in truth["Cp"]]})
         if np.isfinite(reading).any() or t > 0:
@@ -146,7 +172,15 @@ class McapRecorder:
         self._put("/estimate/cp", t, {"t": t, "mean": [float(v) for v in est["Cp_mean"]],
                                       "std": [float(v) for v in est["Cp_std"]]})
         self._put("/estimate/health", t, {"t": t, "innovation_rms": _num(est["innovation_rms"]),
-                                          "spread": float(est["spread"])})
+                                          "spread": float(est["spread"]),
+                                          **({"n_assimilated": int(est["n_assimilated"])}
+                                             if "n_assimilated" in est else {})})
+        if slices is not None and self._slice_x:
+            self._put("/truth/slices", t, self._slices(t, slices[0]))
+            if t > 0:  # no reading before the first step, as for the Cp
+                self._put("/sensors/slices", t, self._slices(t, slices[1]))
+        if piv is not None:
+            self._put("/sensors/piv", t, self._grid(t, piv))
         if fields is not None:
             true, estimated = fields
             self._put("/truth/vorticity", t, self._grid(t, true))

@@ -237,7 +237,8 @@ def test_shadow_experiment_end_to_end(fmus, model_path, tmp_path, monkeypatch):
     w, p = n["series"]["vorticity only"], n["series"]["vorticity + pressure"]
     assert w["measured_nodes"] == p["measured_nodes"] > 0
     assert len(p["epsilon_shadow"]) == 4 and np.isfinite(p["epsilon_shadow"][1:]).all()  # t = 0: at rest, no flow
-    assert 0 < n["measured_share"] < 1 and set(n["series"]) == {"vorticity only", "vorticity + pressure", "true decoded"}
+    assert 0 < n["measured_share"] < 1
+    assert set(n["series"]) == {"vorticity only", "vorticity + pressure", "true decoded"}
     # the paper's instants lie after this 3-cycle run: the nearest snapshot, once; the early window is empty
     assert len(n["instants"]["t"]) == 1 and n["instants"]["difference_over_max_vorticity"][0] >= 0
     assert n["claims"]["adding the pressure lowers the early C_L error (t₀ to t₀ + 0.3)"].startswith("not evaluated")

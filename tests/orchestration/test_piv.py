@@ -11,8 +11,24 @@ import pytest
 
 from orchestration.errors import CosimError
 from orchestration.master import CosimCase, PivSensor, run
+from orchestration.recorder import McapRecorder
 
 _CARD = json.loads((Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny" / "card.json").read_text())
+
+
+def _mcap_grids(path, topic: str) -> list[np.ndarray]:
+    """The foxglove.Grid messages of one topic, decoded to (rows, columns) float32 arrays."""
+    import base64
+
+    from mcap.reader import make_reader
+
+    out = []
+    with open(path, "rb") as f:
+        for _, _channel, message in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
+            g = json.loads(message.data)
+            a = np.frombuffer(base64.b64decode(g["data"]), "<f4")
+            out.append(a.reshape(-1, g["column_count"]))
+    return out
 
 
 def _summary():
@@ -84,7 +100,7 @@ def test_piv_bad_input_is_refused(model_path):
         CosimCase(piv="stereo")
 
 
-def test_cosim_with_piv_assimilates_the_measured_nodes(fmus, model_path, grid_params):
+def test_cosim_with_piv_assimilates_the_measured_nodes(fmus, model_path, grid_params, tmp_path):
     """Live FMUs, 3 cycles: with the shadow the estimator assimilates the Cp and exactly the nodes
     the sensor measured; vorticity only, just the nodes."""
     base = dict(name="piv", K=1.0, Dy=0.3, sigma=0.12, y0=0.0, t0=0.15, start="rest", substeps=4,
@@ -94,7 +110,12 @@ def test_cosim_with_piv_assimilates_the_measured_nodes(fmus, model_path, grid_pa
     sensor = PivSensor(_summary(), CosimCase(piv="shadow"), std=0.0)
     for pressure in (True, False):
         res = run(fmus["solver"], fmus["estimator"], CosimCase(piv="shadow", pressure=pressure, **base),
-                  model_path=model_path)
+                  model_path=model_path, recorder=McapRecorder(tmp_path / f"piv{pressure}.mcap"))
         measured = [int(sensor.mask(a).sum()) for a in res.truth["alpha"][1:]]
         assert res.estimate["n_assimilated"][1:].tolist() == [m + 11 * pressure for m in measured]
+        # the recording holds the field each analysis assimilated: NaN exactly off the measured nodes
+        piv = _mcap_grids(tmp_path / f"piv{pressure}.mcap", "/sensors/piv")
+        assert len(piv) == 3
+        for field, a in zip(piv, res.truth["alpha"][1:], strict=True):
+            np.testing.assert_array_equal(np.isfinite(field), sensor.mask(a))
         assert np.isfinite(res.estimate["C_L_mean"]).all()

@@ -151,12 +151,15 @@ def _case(**kw):
     return CosimCase(**{**base, **kw})
 
 
-def test_master_wires_slices_through_their_sensor_model(fmus, model_path):
+def test_master_wires_slices_through_their_sensor_model(fmus, model_path, tmp_path):
     from estimator_fmu.artifact import load_model
     from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
+    from orchestration.figures import to_dataset
+    from orchestration.recorder import McapRecorder
 
     xs = (0.5, -0.3)  # estimator slice 1 is the solver's slice 2: the wiring maps by x
-    res = run(fmus["solver"], fmus["estimator"], _case(), model_path=model_path, slices=xs)
+    res = run(fmus["solver"], fmus["estimator"], _case(), model_path=model_path, slices=xs,
+              recorder=McapRecorder(tmp_path / "run.mcap"))
     assert res.slice_x == xs and res.slice_truth.shape == res.slice_readings.shape == (4, 2, NY)
     cols = _columns(_CARD["grid"]["x"], _CARD["grid"]["y"], xs)
     steps = np.round(res.fields_t / H).astype(int)
@@ -172,9 +175,30 @@ def test_master_wires_slices_through_their_sensor_model(fmus, model_path):
         est.step(cp, sl)
         c_l.append(est.summary()["C_L"][0])
     np.testing.assert_allclose(res.estimate["C_L_mean"][1:], c_l, rtol=0, atol=1e-12)
+    # the recording and the NetCDF summary carry the slices as the run saw them
+    msgs = _mcap_messages(tmp_path / "run.mcap")
+    truth, readings = msgs["/truth/slices"], msgs["/sensors/slices"]
+    assert len(truth) == 4 and len(readings) == 3 and truth[0]["x"] == list(xs) and len(truth[0]["y"]) == NY
+    np.testing.assert_array_equal(np.array([m["values"] for m in truth], float), res.slice_truth)
+    np.testing.assert_array_equal(np.array([m["values"] for m in readings], float), res.slice_readings[1:])
+    assert [m["n_assimilated"] for m in msgs["/estimate/health"]][1:] == [11 + 2 * NY] * 3
+    ds = to_dataset(res)
+    np.testing.assert_array_equal(ds["reading_slice_vorticity"].values, res.slice_readings)
+    assert ds["slice_x"].values.tolist() == list(xs) and ds["true_slice_vorticity"].attrs["units"] == "U/c"
     plain = run(fmus["solver"], fmus["estimator"], _case(), model_path=model_path)
     np.testing.assert_array_equal(plain.readings, res.readings)  # the Cp noise stream is unchanged
     assert np.abs(plain.estimate["C_L_mean"][1:] - res.estimate["C_L_mean"][1:]).max() > 1e-9
+
+
+def _mcap_messages(path) -> dict[str, list[dict]]:
+    """Every JSON message of a recording, by topic, in log-time order."""
+    from mcap.reader import make_reader
+
+    out: dict[str, list[dict]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            out.setdefault(channel.topic, []).append(json.loads(message.data))
+    return out
 
 
 class _View:

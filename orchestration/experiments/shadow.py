@@ -89,6 +89,28 @@ def nearest(times: np.ndarray, wanted) -> list[int]:
     return list(dict.fromkeys(int(np.argmin(np.abs(np.asarray(times) - t))) for t in wanted))
 
 
+def encoded_truth_loads(res, model_path) -> dict[str, np.ndarray]:
+    """C_L and C_D from the loads head at the encoded true snapshots, L(E(ω_true)), physical units:
+    what the model says of the truth. Against the filter's loads it separates the head's error
+    from the analysis's."""
+    import torch
+
+    from estimator_fmu.artifact import LOADS_OUTPUTS, load_model
+
+    model = load_model(model_path)
+    omega = torch.as_tensor(np.asarray(model.normalise("vorticity", res.true_fields), np.float32)[:, None])
+    kin = None
+    if model.card["architecture"]["kinematics"]:  # the fixed-α model has none; a stand-in model may
+        idx = [int(np.argmin(np.abs(res.t - t))) for t in res.fields_t]
+        kin = torch.as_tensor(np.stack([model.normalise("alpha", res.truth["alpha"][idx]),
+                                        model.normalise("alpha_dot", res.truth["alpha_dot"][idx])], 1),
+                              dtype=torch.float32)
+    with torch.no_grad():
+        out = model.loads(model.encoder(omega, kin)).numpy()
+    return {"C_L": np.asarray(model.denormalise("cl", out[:, LOADS_OUTPUTS["CL"]][:, 0]), float),
+            "C_D": np.asarray(model.denormalise("cd", out[:, LOADS_OUTPUTS["CD"]][:, 0]), float)}
+
+
 def run(settings: Settings, out: Output, progress=print) -> dict:
     from ..figures import decoded_truth
     from ..master import run as cosim
@@ -107,6 +129,8 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
     case = cases["vorticity + pressure"]
     dec = out.cache.piece("decoded_truth", key_of(card=digest, case=case, what="decoded"),
                           lambda: decoded_truth(r, settings.fixed_model) if len(r.fields_t) else None)
+    head = out.cache.piece("encoded_truth_loads", key_of(card=digest, case=case, what="head"),
+                           lambda: encoded_truth_loads(r, settings.fixed_model) if len(r.fields_t) else None)
     mask = region_mask(r, case)
     t0, t = float(case.t0), r.t
     early, late = (t0, t0 + EARLY), (t0 + EARLY, float(t[-1]) + 1.0)
@@ -138,6 +162,13 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
         e = region_errors(r, case, dec)
         numbers["series"]["true decoded"] = {"t": r.fields_t, **{f"epsilon_{k}": v for k, v in e.items()},
                                              "epsilon_mean": {k: float(np.nanmean(v)) for k, v in e.items()}}
+    if head is not None:  # at the snapshots: the head on the encoded truth vs the filter (ω + p), per window
+        snap = np.asarray([int(np.argmin(np.abs(t - ts))) for ts in r.fields_t])
+        ts, true_cl = t[snap], r.truth["C_L"][snap]
+        numbers["encoded_truth_C_L"] = {"t": r.fields_t, "C_L": head["C_L"], "C_D": head["C_D"], "rmse": {
+            w_: {"head": window_rmse(ts, head["C_L"], true_cl, lo, hi),
+                 "filter": window_rmse(ts, r.estimate["C_L_mean"][snap], true_cl, lo, hi)}
+            for w_, (lo, hi) in {"all": (0.0, late[1]), "early": early, "after": late}.items()}}
     idx = nearest(r.fields_t, INSTANTS)
     scale = [float(np.nanmax(np.abs(r.true_fields[k]))) or 1.0 for k in idx]
     diff = [float(np.nanmax(np.abs(r.est_fields[k] - rw.est_fields[k]))) / s for k, s in zip(idx, scale, strict=True)]
@@ -184,6 +215,10 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
         e = numbers["series"]["true decoded"]["epsilon_mean"]
         lines.append(f"| true decoded (the decoder's floor) | {e['all']:.3f} | {e['measured']:.3f} | {e['shadow']:.3f} "
                      "| — | — | — | — |")
+    if "encoded_truth_C_L" in numbers:
+        e = numbers["encoded_truth_C_L"]["rmse"]
+        lines += ["", "C_L RMSE at the snapshots, the loads head at the encoded truth vs the filter (ω + p): "
+                  + ", ".join(f"{k} {v['head']:.3f} vs {v['filter']:.3f}" for k, v in e.items())]
     lines += [""] + [f"- {k}: {v}" for k, v in numbers["claims"].items()]
     out.summary("\n".join(lines) + "\n")
     return numbers
@@ -202,6 +237,9 @@ def _figures(out: Output, numbers, runs, dec, mask, idx) -> None:
             m, s = res.estimate[f"{q}_mean"], res.estimate[f"{q}_std"]
             ln, = ax.plot(res.t[1:], m[1:], st, label=f"{label} (mean)")
             ax.fill_between(res.t[1:], (m - 2 * s)[1:], (m + 2 * s)[1:], color=ln.get_color(), alpha=0.2)
+        if "encoded_truth_C_L" in numbers:
+            e = numbers["encoded_truth_C_L"]
+            ax.plot(e["t"], e[q], "k.", ms=3, label="loads head at the encoded truth")
         ax.axvline(float(r.case.t0), color="grey", lw=0.8)
         ax.set_xlabel("t (c/U∞)")
         ax.set_ylabel(q)

@@ -242,6 +242,8 @@ def test_shadow_experiment_end_to_end(fmus, model_path, tmp_path, monkeypatch):
     # the paper's instants lie after this 3-cycle run: the nearest snapshot, once; the early window is empty
     assert len(n["instants"]["t"]) == 1 and n["instants"]["difference_over_max_vorticity"][0] >= 0
     assert n["claims"]["adding the pressure lowers the early C_L error (t₀ to t₀ + 0.3)"].startswith("not evaluated")
+    head = n["encoded_truth_C_L"]  # the loads head at the encoded truth, one value per snapshot
+    assert len(head["C_L"]) == 4 and np.isfinite(head["C_L"]).all() and np.isfinite(head["rmse"]["all"]["head"])
     for f in ("loads.png", "epsilon.png", "vorticity.png", "numbers.json", "summary.md"):
         assert (tmp_path / "shadow" / f).stat().st_size > 0, f
 

@@ -73,14 +73,11 @@ def plot_run(res: CosimResult, path: str | Path, decoded_truth: np.ndarray | Non
         plt.close(fig)
 
 
-def decoded_truth(res: CosimResult, model_path: str | Path) -> np.ndarray:
-    """The true snapshots encoded and decoded by the model (offline, outside the FMUs: the
-    paper's "true-decoded" row): ω̂ = D(E(ω_true, α̃, α̃̇)), physical units, (S, ny, nx)."""
+def encoded_truth(res: CosimResult, model):
+    """The true snapshots encoded by ``model`` (a loaded artifact), ξ = E(ω_true, α̃, α̃̇), a
+    float32 tensor (S, n); the kinematics are the truth's at the snapshot times."""
     import torch
 
-    from estimator_fmu.artifact import load_model
-
-    model = load_model(model_path)
     idx = [int(np.argmin(np.abs(res.t - t))) for t in res.fields_t]
     omega = torch.as_tensor(np.asarray(model.normalise("vorticity", res.true_fields), np.float32)[:, None])
     kin = None
@@ -89,7 +86,19 @@ def decoded_truth(res: CosimResult, model_path: str | Path) -> np.ndarray:
                         model.normalise("alpha_dot", res.truth["alpha_dot"][idx])], 1)
         kin = torch.as_tensor(kin, dtype=torch.float32)
     with torch.no_grad():
-        w = model.decoder(model.encoder(omega, kin))[:, 0].numpy()
+        return model.encoder(omega, kin)
+
+
+def decoded_truth(res: CosimResult, model_path: str | Path) -> np.ndarray:
+    """The true snapshots encoded and decoded by the model (offline, outside the FMUs: the
+    paper's "true-decoded" row): ω̂ = D(E(ω_true, α̃, α̃̇)), physical units, (S, ny, nx)."""
+    import torch
+
+    from estimator_fmu.artifact import load_model
+
+    model = load_model(model_path)
+    with torch.no_grad():
+        w = model.decoder(encoded_truth(res, model))[:, 0].numpy()
     return np.asarray(model.denormalise("vorticity", w), np.float32)
 
 

@@ -97,16 +97,11 @@ def encoded_truth_loads(res, model_path) -> dict[str, np.ndarray]:
 
     from estimator_fmu.artifact import LOADS_OUTPUTS, load_model
 
+    from ..figures import encoded_truth
+
     model = load_model(model_path)
-    omega = torch.as_tensor(np.asarray(model.normalise("vorticity", res.true_fields), np.float32)[:, None])
-    kin = None
-    if model.card["architecture"]["kinematics"]:  # the fixed-α model has none; a stand-in model may
-        idx = [int(np.argmin(np.abs(res.t - t))) for t in res.fields_t]
-        kin = torch.as_tensor(np.stack([model.normalise("alpha", res.truth["alpha"][idx]),
-                                        model.normalise("alpha_dot", res.truth["alpha_dot"][idx])], 1),
-                              dtype=torch.float32)
     with torch.no_grad():
-        out = model.loads(model.encoder(omega, kin)).numpy()
+        out = model.loads(encoded_truth(res, model)).numpy()
     return {"C_L": np.asarray(model.denormalise("cl", out[:, LOADS_OUTPUTS["CL"]][:, 0]), float),
             "C_D": np.asarray(model.denormalise("cd", out[:, LOADS_OUTPUTS["CD"]][:, 0]), float)}
 

@@ -253,9 +253,10 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
         def sample(k: int, reading: np.ndarray, sl_truth=None, sl_reading=None, crop=None, piv_field=None) -> None:
             """One row of the record; ``crop`` is the truth crop when the caller has already read it,
             ``piv_field`` the PIV reading of this step (recorded only)."""
-            if ks:
-                slice_rows.append((sl_truth.reshape(ks, ny),
-                                   np.full((ks, ny), np.nan) if sl_reading is None else sl_reading.reshape(ks, ny)))
+            sl = None if not ks else (sl_truth.reshape(ks, ny), np.full((ks, ny), np.nan) if sl_reading is None
+                                      else sl_reading.reshape(ks, ny))
+            if sl is not None:
+                slice_rows.append(sl)
             truth = dict(zip(LOADS, solver.real(LOADS), strict=True))
             truth["Cp"] = solver.real(CP)
             e = dict(zip(EST + HEALTH, est.real(EST + HEALTH), strict=True))
@@ -269,8 +270,6 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
                         np.load(est_file) if Path(est_file).exists() else None)
                 fields.add(k * h, *snap, np.load(std_file) if std_file and Path(std_file).exists() else None)
             if recorder is not None:
-                sl = None if not ks else (sl_truth.reshape(ks, ny), np.full((ks, ny), np.nan) if sl_reading is None
-                                          else sl_reading.reshape(ks, ny))
                 recorder.step(k * h, truth, reading, e, snap, slices=sl, piv=piv_field)
 
         sample(0, np.full(N_SENSORS, np.nan), solver.real(sol_sl) if ks else None)

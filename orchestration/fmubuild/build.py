@@ -166,16 +166,20 @@ def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None
 
 
 def build_all(out_dir: Path, model: Path | None) -> list[Path]:
-    return [build_fmu(SOLVER, out_dir), build_fmu(ESTIMATOR, out_dir, model)]
+    from orchestration.sensor_fmu.build import build_sensor_fmu
+
+    return [build_fmu(SOLVER, out_dir), build_fmu(ESTIMATOR, out_dir, model), build_sensor_fmu(out_dir)]
 
 
 def main(argv: list[str] | None = None) -> int:
+    from orchestration.sensor_fmu.build import SensorBuildError, build_sensor_fmu
+
     ap = argparse.ArgumentParser(prog="python -m orchestration.fmubuild", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "build")
     ap.add_argument("--model", type=Path, default=None,
                     help="model artifact bundled into the estimator FMU (default: none; the FMU then needs "
                          "its model_path parameter)")
-    ap.add_argument("--only", choices=["solver", "estimator"])
+    ap.add_argument("--only", choices=["solver", "estimator", "sensor"])
     args = ap.parse_args(argv)
     specs = {"solver": SOLVER, "estimator": ESTIMATOR}
     try:
@@ -183,7 +187,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.only in (None, name):
                 path = build_fmu(spec, args.out, args.model if name == "estimator" else None)
                 print(f"built {path}")
-    except BuildError as err:
+        if args.only in (None, "sensor"):  # the native sensor unit (orchestration/sensor_fmu/)
+            print(f"built {build_sensor_fmu(args.out)}")
+    except (BuildError, SensorBuildError) as err:
         print(f"fmubuild: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -23,11 +23,12 @@ def model_path() -> Path:
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory) -> dict[str, Path]:
-    """Both FMUs built from this checkout (the estimator without a bundled model)."""
+    """The FMUs built from this checkout (the estimator without a bundled model), in one folder."""
     from orchestration.fmubuild.build import ESTIMATOR, SOLVER, build_fmu
+    from orchestration.sensor_fmu.build import build_sensor_fmu
 
     out = tmp_path_factory.mktemp("fmus")
-    return {"solver": build_fmu(SOLVER, out), "estimator": build_fmu(ESTIMATOR, out)}
+    return {"solver": build_fmu(SOLVER, out), "estimator": build_fmu(ESTIMATOR, out), "sensor": build_sensor_fmu(out)}
 
 
 @pytest.fixture(scope="session")

@@ -182,13 +182,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", choices=["solver", "estimator", "sensor"])
     args = ap.parse_args(argv)
     specs = {"solver": SOLVER, "estimator": ESTIMATOR}
+    built = {}
     try:
         for name, spec in specs.items():
             if args.only in (None, name):
-                path = build_fmu(spec, args.out, args.model if name == "estimator" else None)
-                print(f"built {path}")
+                built[name] = build_fmu(spec, args.out, args.model if name == "estimator" else None)
+                print(f"built {built[name]}")
         if args.only in (None, "sensor"):  # the native sensor unit (orchestration/sensor_fmu/)
-            print(f"built {build_sensor_fmu(args.out)}")
+            built["sensor"] = build_sensor_fmu(args.out)
+            print(f"built {built['sensor']}")
+        from orchestration.crosscheck import build_cross_check
+
+        for d in build_cross_check(args.out / "cross-check", built):
+            print(f"cross-check folder {d}")
     except (BuildError, SensorBuildError) as err:
         print(f"fmubuild: error: {err}", file=sys.stderr)
         return 2

@@ -44,3 +44,11 @@ def grid_params(model_path) -> dict:
     p.update({f"domain[{i + 1}]": v for i, v in enumerate(g["domain"])})
     p.update({f"crop[{i + 1}]": v for i, v in enumerate(g["crop"])})
     return p
+
+
+@pytest.fixture(scope="session")
+def bundled_estimator(tmp_path_factory, model_path) -> Path:
+    """The estimator FMU with the fixture model bundled (tools that cannot set ``model_path``)."""
+    from orchestration.fmubuild.build import ESTIMATOR, build_fmu
+
+    return build_fmu(ESTIMATOR, tmp_path_factory.mktemp("bundled"), model_path)

@@ -18,6 +18,7 @@ from scipy import stats
 from orchestration.errors import FMUCallError
 from orchestration.fmi import FMU
 from orchestration.sensor_fmu.build import IDENT, VARIABLES, build_sensor_fmu, model_header
+from orchestration.sensor_fmu.reference import philox4x32_10, readings
 from orchestration.sensors import SensorModel
 
 N = 11
@@ -32,38 +33,6 @@ def sensor(fmus):
     return fmus["sensor"]
 
 
-# -- Philox4x32-10 and the draw, transcribed in NumPy -------------------------------------------------
-M0, M1, W0, W1 = 0xD2511F53, 0xCD9E8D57, 0x9E3779B9, 0xBB67AE85
-
-
-def philox(ctr: np.ndarray, key: np.ndarray) -> np.ndarray:
-    """Philox4x32-10 of (…, 4) counters under (…, 2) keys (uint64 arithmetic on 32-bit words)."""
-    c = [np.asarray(ctr[..., j], np.uint64) for j in range(4)]
-    k0, k1 = np.asarray(key[..., 0], np.uint64), np.asarray(key[..., 1], np.uint64)
-    mask = np.uint64(0xFFFFFFFF)
-    for r in range(10):
-        if r:
-            k0, k1 = (k0 + np.uint64(W0)) & mask, (k1 + np.uint64(W1)) & mask
-        p0, p1 = np.uint64(M0) * c[0], np.uint64(M1) * c[2]
-        c = [(p1 >> np.uint64(32)) ^ c[1] ^ k0, p1 & mask, (p0 >> np.uint64(32)) ^ c[3] ^ k1, p0 & mask]
-    return np.stack(c, axis=-1)
-
-
-def reference_readings(truth, std, noise_variance, bias, dropout, seed, steps):
-    """(steps, 11) readings: counter (k, 0, i, 0), key (seed, 0x4c47); z from words 0–2 by
-    Box–Muller (cosine branch, u1 = (53-bit + 1)·2⁻⁵³), dropout from word 3."""
-    k, i = np.meshgrid(np.arange(steps, dtype=np.uint64), np.arange(N, dtype=np.uint64), indexing="ij")
-    ctr = np.stack([k, np.zeros_like(k), i, np.zeros_like(k)], axis=-1)
-    w = philox(ctr, np.broadcast_to(np.array([seed, 0x4C47], np.uint64), (*k.shape, 2)))
-    m = ((w[..., 0] << np.uint64(21)) ^ (w[..., 1] >> np.uint64(11))) & np.uint64((1 << 53) - 1)
-    u1 = (m + np.uint64(1)).astype(float) * 2.0**-53
-    u2 = w[..., 2].astype(float) * 2.0**-32
-    z = np.sqrt(-2.0 * np.log(u1)) * np.cos(2 * math.pi * u2)
-    out = truth + bias + math.sqrt(noise_variance) * std * z
-    out[w[..., 3].astype(float) * 2.0**-32 < dropout] = np.nan
-    return out
-
-
 KAT = [  # Random123 kat_vectors: counter, key → output
     ((0, 0, 0, 0), (0, 0), (0x6627E8D5, 0xE169C58D, 0xBC57AC4C, 0x9B00DBD8)),
     ((0xFFFFFFFF,) * 4, (0xFFFFFFFF,) * 2, (0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD)),
@@ -74,7 +43,7 @@ KAT = [  # Random123 kat_vectors: counter, key → output
 
 @pytest.mark.parametrize("ctr,key,want", KAT)
 def test_philox_transcription_known_answers(ctr, key, want):
-    assert philox(np.array(ctr, np.uint64), np.array(key, np.uint64)).tolist() == list(want)
+    assert philox4x32_10(np.array(ctr, np.uint64), np.array(key, np.uint64)).tolist() == list(want)
 
 
 def _unit(path, params: dict, name="s") -> FMU:
@@ -99,7 +68,7 @@ def test_readings_equal_the_stated_draw(sensor):
             u.set(dict(zip(CP_TRUE, row, strict=True)))
             u.do_step(k * 0.024, 0.024)
             got.append(u.real(CP))
-    want = reference_readings(truth, STD, steps=len(truth), **par)
+    want = readings(truth, STD, **par)
     want[5, 3] = math.nan
     np.testing.assert_allclose(np.array(got), want, rtol=1e-14, atol=1e-15)
     assert 0 < np.isnan(want).sum() < want.size

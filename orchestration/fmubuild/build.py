@@ -115,6 +115,15 @@ def _patch_description(xml: bytes, units: dict[str, str]) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
 
+def _entry(item: zipfile.ZipInfo, name: str) -> zipfile.ZipInfo:
+    """An archive entry with the source entry's time stamp, readable by everyone: 0644, 0755 for a
+    shared object (``writestr`` with a bare name stores 0600: another user could not read the FMU)."""
+    info = zipfile.ZipInfo(name, date_time=item.date_time)
+    info.external_attr = (0o100755 if name.endswith(".so") else 0o100644) << 16
+    info.compress_type = zipfile.ZIP_DEFLATED
+    return info
+
+
 def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None = None) -> Path:
     """Build one FMU into ``out_dir/<id>.fmu`` (atomically) and return its path."""
     package, script, module, ident = spec
@@ -158,9 +167,9 @@ def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None
                 if name == "modelDescription.xml":
                     data = _patch_description(data, units)
                 elif name == f"binaries/linux64/{ident}.so":
-                    dst.writestr(f"binaries/linux64/{ident}_pythonfmu.so", data)
+                    dst.writestr(_entry(item, f"binaries/linux64/{ident}_pythonfmu.so"), data)
                     data = shim.read_bytes()
-                dst.writestr(name, data)
+                dst.writestr(_entry(item, name), data)
         os.replace(part, final)
     return final
 

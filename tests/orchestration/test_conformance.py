@@ -72,3 +72,13 @@ def test_the_toolbox_check_catches_a_broken_description(fmus, tmp_path, case):
     assert BROKEN[case](original) != original, "the edit did not apply: the test would prove nothing"
     broken = _with_description(fmus["sensor"], tmp_path / "Broken.fmu", BROKEN[case])
     assert toolbox_errors(broken)
+
+
+@pytest.mark.parametrize("which", ALL)
+def test_archive_entries_are_readable_by_everyone(fmus, which):
+    """A tool that unpacks with the stored modes (unzip, Python's shutil) must be able to read every
+    file as another user, and to load the binaries: 0644, 0755 for the shared objects."""
+    with zipfile.ZipFile(fmus[which]) as z:
+        modes = {i.filename: (i.external_attr >> 16) & 0o777 for i in z.infolist() if not i.is_dir()}
+    want = {n: 0o755 if n.endswith(".so") else 0o644 for n in modes}
+    assert {n: oct(m) for n, m in modes.items()} == {n: oct(m) for n, m in want.items()}

@@ -27,6 +27,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from latentgust_contract.card import CARD_KEYS, NORMALISED, SCHEMA_VERSION, Card, check_keys
+from latentgust_contract.errors import ContractError
+
 from .errors import (
     ArtifactCorruptError,
     ArtifactMismatchError,
@@ -36,14 +39,8 @@ from .errors import (
 )
 from .networks import LOADS_OUTPUTS, NeuralODEStep, build_networks, check_architecture, pressure_head
 
-SCHEMA_VERSION = 1
 CARD = "card.json"
 WEIGHTS = "weights.safetensors"
-#: top-level card keys (contract); each must be present
-CARD_KEYS = ("schema_version", "name", "created", "software_version", "config", "architecture",
-             "dataset", "split", "grid", "normalisation", "forecast", "process_noise",
-             "initial_latent", "noise_units", "metrics", "training")
-NORMALISED = ("vorticity", "cp", "cl", "cd", "alpha", "alpha_dot")
 NETS = ("encoder", "decoder", "loads", "f_inv", "forecast")
 
 
@@ -201,38 +198,23 @@ def build_model(card: dict, state: dict[str, torch.Tensor] | None = None, *,
     return model
 
 
-def check_card(card: dict, path: object = "<card>") -> None:
-    """Schema checks of a card (raises :class:`ArtifactSchemaError`)."""
-    if not isinstance(card, dict):
-        raise ArtifactSchemaError(path, f"card is a {type(card).__name__}", "a JSON object")
-    if card.get("schema_version") != SCHEMA_VERSION:
-        raise ArtifactSchemaError(path, f"schema_version {card.get('schema_version')!r}",
-                                  f"{SCHEMA_VERSION}")
-    missing = [k for k in CARD_KEYS if k not in card]
-    if missing:
-        raise ArtifactSchemaError(path, f"card lacks {missing}", f"all keys {list(CARD_KEYS)}")
+def check_card(card: dict, path: object = "<card>") -> Card:
+    """Schema checks of a card (raises :class:`ArtifactSchemaError`); the card typed once
+    (:class:`latentgust_contract.card.Card`: what the contract carries is checked there, the
+    architecture and the arrays here)."""
+    try:
+        check_keys(card)
+    except ContractError as err:
+        raise ArtifactSchemaError(path, err.value, err.expected) from None
     try:
         arch = check_architecture(card["architecture"])
     except ConfigError as err:
         raise ArtifactSchemaError(path, f"architecture: {err}", "a valid architecture") from err
+    try:
+        typed = Card.from_dict(card)
+    except ContractError as err:
+        raise ArtifactSchemaError(path, err.value, err.expected) from None
     n = int(arch["latent_dim"])
-    ny, nx = (int(v) for v in arch["field_shape"])
-    g = card["grid"]
-    for key in ("x", "y", "sensor_fraction"):
-        if key not in g:
-            raise ArtifactSchemaError(path, f"grid lacks {key!r}", "x, y, sensor_fraction")
-    if len(g["x"]) != nx or len(g["y"]) != ny:
-        raise ArtifactSchemaError(path, f"grid has {len(g['y'])} × {len(g['x'])} nodes",
-                                  f"field_shape {ny} × {nx}")
-    if len(g["sensor_fraction"]) != int(arch["n_sensors"]):
-        raise ArtifactSchemaError(path, f"{len(g['sensor_fraction'])} sensor fractions",
-                                  f"n_sensors = {arch['n_sensors']}")
-    for name in NORMALISED:
-        if name not in card["normalisation"]:
-            raise ArtifactSchemaError(path, f"normalisation lacks {name!r}", f"all of {NORMALISED}")
-    fc = card["forecast"]
-    if fc.get("integrator") not in ("rk4", "euler") or not float(fc.get("dt", 0)) > 0:
-        raise ArtifactSchemaError(path, f"forecast {fc}", "dt > 0 and integrator rk4|euler")
     Q = np.asarray(card["process_noise"].get("Q"), dtype=np.float64)
     if Q.shape != (n, n):
         raise ArtifactSchemaError(path, f"process_noise.Q has shape {Q.shape}", f"({n}, {n})")
@@ -251,6 +233,7 @@ def check_card(card: dict, path: object = "<card>") -> None:
             if col.shape != (nx,) or not np.all(np.isfinite(col) & (col >= 0)):
                 raise ArtifactSchemaError(path, f"observation_error.vorticity_variance_per_column of shape "
                                           f"{col.shape}", f"{nx} finite variances ≥ 0 (one per crop column)")
+    return typed
 
 
 # ------------------------------------------------------------------------------- save / load

@@ -6,6 +6,8 @@ expected, so a failed run never returns silent garbage.
 
 from __future__ import annotations
 
+from latentgust_contract.errors import ContractError
+
 
 class EstimatorError(Exception):
     """Base class of every error raised by :mod:`estimator_fmu`."""
@@ -24,14 +26,10 @@ class ShapeError(EstimatorError, ValueError):
         super().__init__(f"{argument}: shape {self.received} does not match expected {expected}")
 
 
-class ConfigError(EstimatorError, ValueError):
-    """A configuration value is out of range (names the argument, value and expectation)."""
-
-    def __init__(self, argument: str, value: object, expected: str):
-        self.argument = argument
-        self.value = value
-        self.expected = expected
-        super().__init__(f"{argument}: got {value!r}, expected {expected}")
+class ConfigError(EstimatorError, ContractError):
+    """A configuration value is out of range (names the argument, value and expectation:
+    ``argument``, ``value``, ``expected``); a :class:`latentgust_contract.errors.ContractError`,
+    as the settings' own errors are."""
 
 
 class CycleError(EstimatorError, FloatingPointError):

@@ -23,6 +23,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from latentgust_contract.geometry import nearest_column
+
 from .errors import ConfigError, ShapeError
 from .models import Covariance, Observation
 from .networks import FIELD_SHAPE, LOADS_OUTPUTS
@@ -123,9 +125,10 @@ def slice_mask(x, y, xs) -> np.ndarray:
     x, y = crop_grid(x, y)
     mask = np.zeros((y.size, x.size), dtype=bool)
     for xv in np.atleast_1d(xs):
-        if not x[0] <= xv <= x[-1]:
+        col = nearest_column(x, float(xv))  # the rule the solver FMU's omega_slice outputs use
+        if col is None:
             raise ConfigError("xs", float(xv), f"x inside the crop nodes [{x[0]:g}, {x[-1]:g}]")
-        mask[:, int(np.argmin(np.abs(x - xv)))] = True
+        mask[:, col] = True
     return mask
 
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 
-class CosimError(Exception):
-    """Base class of every error raised by :mod:`orchestration`'s co-simulation."""
+from latentgust_contract.errors import CosimError  # the base of every error raised by the co-simulation
+
+__all__ = ["CosimError", "FMUCallError", "ModelCardMismatchError", "ModelNotFoundError", "SliceMismatchError"]
 
 
 class ModelNotFoundError(CosimError, FileNotFoundError):

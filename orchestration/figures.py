@@ -122,7 +122,7 @@ def to_dataset(res: CosimResult):
         data.update(true_slice_vorticity=(("t", "slice_x", "slice_y"), res.slice_truth),
                     reading_slice_vorticity=(("t", "slice_x", "slice_y"), res.slice_readings))
         coords.update(slice_x=np.asarray(res.slice_x, float),
-                      slice_y=np.asarray(res.card.get("crop_y", np.arange(res.slice_truth.shape[2])), float))
+                      slice_y=np.asarray(res.card.crop_y, float))
     ds = xr.Dataset(data, coords=coords)
     for v in ds.data_vars:
         ds[v].attrs["units"] = ("rad" if "alpha" in v and "dot" not in v else "rad U_inf/c" if "alpha_dot" in v

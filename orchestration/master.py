@@ -1,5 +1,11 @@
-"""The co-simulation master: solver FMU → sensor model → estimator FMU, stepped at the model's
-forecast Δt, recorded. At run time it reaches both units only through FMI calls (:mod:`.fmi`).
+"""The co-simulation master: plant (solver FMU or replay) → sensor chain → estimator FMU, stepped
+at the model's forecast Δt, recorded. It reaches both units only through FMI calls (:mod:`.fmi`;
+the replay plant has the same interface) and takes its variable names, start values and the card
+summary from the contract (:mod:`latentgust_contract`); it imports neither unit's package.
+
+The loop reads like ``fmpy.simulation.simulateCS``: set-up (:func:`_open`: instantiate, initialise,
+check the solver against the card, build the sensor chain), then per communication point
+set inputs → doStep → get outputs → record (:func:`_loop`).
 
 Step order (``order="gauss-seidel"``, the default; ``docs/cosim.md``): at communication point
 t_k the solver steps t_{k−1} → t_k, its Cp(t_k) go through the sensor model into the estimator,
@@ -17,111 +23,45 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from solver_fmu.config import wake_fields, wake_parameter
+from latentgust_contract.card import CardSummary, wake_parameter
+from latentgust_contract.case import CosimCase
+from latentgust_contract.signals import CP, CP_EST, EST, HEALTH, LOADS, N_SENSORS, case_parameters, names
+from latentgust_contract.signals import SOLVER as _SOLVER
 
-from .errors import CosimError, ModelCardMismatchError, ModelNotFoundError
+from .errors import ModelCardMismatchError, ModelNotFoundError
 from .fmi import FMU
-from .sensors import SensorModel
-from .slices import check_slices, estimator_parameter, resolve, slice_choice, solver_slice_x, variable_names
+from .sensors import PivSensor, SensorChain
+from .slices import check_slices, estimator_parameter, resolve, solver_slice_x, variable_names
 
-N_SENSORS = 11
-CP = [f"Cp[{i}]" for i in range(1, N_SENSORS + 1)]
-LOADS = ["C_L", "C_D", "alpha", "alpha_dot"]
-EST = [f"{q}_{s}" for q in LOADS for s in ("mean", "std")]
-CP_EST = [f"Cp_mean[{i}]" for i in range(1, N_SENSORS + 1)] + [f"Cp_std[{i}]" for i in range(1, N_SENSORS + 1)]
-HEALTH = ["innovation_rms", "spread"]
+__all__ = ["CP", "CP_EST", "EST", "HEALTH", "LOADS", "N_SENSORS", "CosimCase", "CosimResult", "PivSensor", "errors",
+           "run", "solver_parameters", "check_against_card"]
+LOADS = list(LOADS)
 
 
-@dataclass(frozen=True)
-class CosimCase:
-    """One co-simulated case. Gust/ramp parameters as in the dataset (σ = σ_x = σ_y);
-    ``grid`` None takes Re, Δx, domain and crop from the model card (the master then still
-    checks what the solver FMU reports). ``noise_variance`` is the estimator's Σ_y and, with
-    ``sensor_noise`` True, the variance of the simulated sensor noise, both in the card's
-    normalised Cp units (physical σ_i = √variance · cp_std_i). ``model_error`` True (default) makes the
-    estimator add the card's pressure-head representation error to its Σ_y (not to the sensors).
+class Plant(Protocol):
+    """What the master uses of the solver FMU (:class:`orchestration.fmi.FMU`) or the replay plant."""
 
-    ``slices``: the vorticity slices assimilated besides the pressure — 'none'/0, a count (1: x = −0.3,
-    3: x = −0.3, 0.5, 1.1: the first k of the solver FMU's ``slice_x``) or a tuple of x positions
-    (each one of the solver's); normalised to an int or a tuple of floats. ``slice_noise_variance``
-    is the estimator's vorticity Σ_y and (with ``sensor_noise``) the simulated slice noise, in the
-    card's normalised vorticity units (physical σ = √variance · vorticity_scale); the slice noise
-    has its own generator (``slice_sensor_seed``), so the Cp readings do not change with slices.
+    def initialize(self, start_values: dict) -> None: ...
+    def real(self, names) -> np.ndarray: ...
+    def integer(self, names) -> list[int]: ...
+    def string(self, name: str) -> str: ...
+    def do_step(self, t: float, h: float) -> None: ...
+    def close(self) -> None: ...
 
-    ``piv``: a PIV field of the crop assimilated besides the pressure (not with slices) — 'none',
-    'full' (every crop node) or 'shadow' (the light sheet comes from ``piv_sheet``, 'above' by
-    default: the body and the shadow it casts at the solver's true α are not measured). Its noise
-    is ``slice_noise_variance`` (normalised vorticity; the paper's 1e−1), drawn with
-    ``slice_sensor_seed``. ``pressure`` False sends no Cp to the estimator (vorticity only)."""
 
-    name: str = "fig5"
-    K: float = 1.125
-    Dy: float = 0.58
-    sigma: float = 0.08
-    y0: float = 0.07
-    t0: float = 0.5
-    t_final: float = 6.0
-    motion: str = "ramp"
-    start: str = "steady"
-    grid: dict | None = None
-    noise_variance: float = 1e-4
-    sensor_noise: bool = True
-    sensor_bias: float = 0.0
-    dropout: float = 0.0
-    sensor_seed: int = 1
-    ensemble_size: int = 200
-    variant: str = "auto"
-    inflation: float = 1.0
-    filter_seed: int = 0
-    initial_bias: float = 0.01
-    initial_variance: float = 1e-4
-    model_error: bool = True
-    field_every: int = 5
-    field_std: bool = False  # also record the ensemble std of the decoded vorticity (M decodes per snapshot)
-    substeps: int = 0
-    order: str = "gauss-seidel"
-    solver_parameters: dict = field(default_factory=dict)
-    slices: int | tuple[float, ...] | str = 0
-    slice_noise_variance: float = 1e-1
-    slice_sensor_seed: int = 2
-    piv: str = "none"
-    piv_sheet: str = "above"
-    pressure: bool = True
-    process_noise_variance: float = 0.0  # 0: the card's Q; v > 0: Q = v·I (the shadow study's 1e−2)
+class Recorder(Protocol):
+    """What the master calls on a recorder (:class:`orchestration.recorder.McapRecorder`)."""
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "slices", slice_choice(self.slices))
-        v = self.slice_noise_variance
-        if not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
-            raise CosimError(f"slice_noise_variance = {v!r}: expected a positive variance")
-        v = self.process_noise_variance
-        if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0):
-            raise CosimError(f"process_noise_variance = {v!r}: expected 0 (the card's Q) or a positive variance")
-        if self.piv not in ("none", "full", "shadow"):
-            raise CosimError(f"piv = {self.piv!r}: expected 'none', 'full' or 'shadow'")
-        if self.piv_sheet not in ("above", "below"):
-            raise CosimError(f"piv_sheet = {self.piv_sheet!r}: expected 'above' or 'below'")
-        if self.piv != "none" and self.slices not in (0, ()):
-            raise CosimError(f"piv = {self.piv!r} with slices = {self.slices!r}: a PIV field holds the slices; "
-                             "choose one")
-        if self.piv != "none" and self.order != "gauss-seidel":
-            raise CosimError("piv: the PIV field is exchanged through a file after the solver's step; use "
-                             "order = 'gauss-seidel'")
-        if not isinstance(self.pressure, bool) or (not self.pressure and self.piv == "none" and
-                                                   self.slices in (0, ())):
-            raise CosimError(f"pressure = {self.pressure!r}: expected True, or False with PIV or slices "
-                             "(something must be observed)")
-        if self.order not in ("gauss-seidel", "jacobi"):
-            raise CosimError(f"order = {self.order!r}: expected 'gauss-seidel' or 'jacobi'")
-        if not (math.isfinite(self.t_final) and self.t_final > 0):
-            raise CosimError(f"t_final = {self.t_final!r}: expected a positive duration")
-        if not (isinstance(self.field_every, int) and self.field_every >= 1):
-            raise CosimError(f"field_every = {self.field_every!r}: expected an integer ≥ 1")
+    def begin(self, meta: dict) -> None: ...
+    def step(self, t, truth, reading, est, fields=None, slices=None, piv=None) -> None: ...
+    def end(self) -> None: ...
+    def abort(self) -> None: ...
 
 
 @dataclass
@@ -134,7 +74,7 @@ class CosimResult:
     true_fields: np.ndarray               # (S, ny, nx)
     est_fields: np.ndarray                # (S, ny, nx)
     crop: list[float]
-    card: dict
+    card: CardSummary
     card_digest: str
     case: CosimCase
     timings: dict = field(default_factory=dict)
@@ -144,9 +84,9 @@ class CosimResult:
     slice_readings: np.ndarray | None = None  # (K+1, k, ny) sensor readings; row 0 NaN
 
 
-def check_against_card(solver: FMU, card: dict) -> None:
-    """Compare the solver FMU's Re, Δx, crop (extent and shape) and sensor fractions with the
-    card's (after both are initialised); raise :class:`ModelCardMismatchError` listing all."""
+def check_against_card(solver: Plant, card: CardSummary) -> None:
+    """Compare the solver FMU's Re, Δx, crop (extent and shape), wake rule and sensor fractions with
+    the card's (after both are initialised); raise :class:`ModelCardMismatchError` listing all."""
     bad = []
 
     def cmp(label, got, want, tol=1e-9):
@@ -154,22 +94,21 @@ def check_against_card(solver: FMU, card: dict) -> None:
         if got.shape != want.shape or not np.allclose(got, want, rtol=0, atol=tol):
             bad.append(f"{label}: solver {got.tolist()} vs card {want.tolist()}")
 
-    cmp("reynolds", solver.real(["reynolds"]), card["reynolds"])
-    cmp("dx", solver.real(["dx"]), card["dx"], 1e-12)
-    cmp("crop", solver.real([f"crop[{i}]" for i in range(1, 5)]), card["crop"])
-    got_wake = wake_fields(solver.string("wake"))
-    if got_wake != card.get("wake"):
-        bad.append(f"wake: solver {got_wake} vs card {card.get('wake')} (None: vorticity dropped at the edge)")
-    cmp("crop shape (ny, nx)", solver.integer(["crop_ny", "crop_nx"]), [card["crop_ny"], card["crop_nx"]], 0)
-    cmp("sensor_fraction", solver.real([f"sensor_fraction[{i}]" for i in range(1, N_SENSORS + 1)]),
-        card["sensor_fraction"], 1e-9)
+    cmp("reynolds", solver.real(["reynolds"]), card.reynolds)
+    cmp("dx", solver.real(["dx"]), card.dx, 1e-12)
+    cmp("crop", solver.real(names("crop", signals=_SOLVER)), card.crop)
+    got_wake = json.loads(solver.string("wake_config"))
+    if got_wake != card.wake:
+        bad.append(f"wake: solver {got_wake} vs card {card.wake} (None: vorticity dropped at the edge)")
+    cmp("crop shape (ny, nx)", solver.integer(["crop_ny", "crop_nx"]), [card.crop_ny, card.crop_nx], 0)
+    cmp("sensor_fraction", solver.real(names("sensor_fraction", signals=_SOLVER)), card.sensor_fraction, 1e-9)
     if bad:
         raise ModelCardMismatchError(bad)
 
 
-def solver_parameters(case: CosimCase, card: dict, h: float, crop_file: str) -> dict:
-    g = case.grid or {"reynolds": card["reynolds"], "dx": card["dx"], "domain": card["domain"], "crop": card["crop"],
-                      "wake": card.get("wake")}
+def solver_parameters(case: CosimCase, card: CardSummary, h: float, crop_file: str) -> dict:
+    g = case.grid or {"reynolds": card.reynolds, "dx": card.dx, "domain": card.domain, "crop": card.crop,
+                      "wake": card.wake}
     p = {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "wake": wake_parameter(g.get("wake")),
          "motion": case.motion, "K": case.K,
          "gust": True, "gust_Dy": case.Dy, "gust_sigma": case.sigma, "gust_y0": case.y0, "gust_t0": case.t0,
@@ -181,8 +120,16 @@ def solver_parameters(case: CosimCase, card: dict, h: float, crop_file: str) -> 
     return p
 
 
-def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, model_path: str | Path | None = None,
-        recorder=None, workdir: str | Path | None = None, progress=None, *, slices=None) -> CosimResult:
+def estimator_parameters(case: CosimCase, model_path, files: dict, slice_xs) -> dict:
+    """The estimator FMU's start values: the case's (signal-table rows with ``case``), the model and the files."""
+    return {**case_parameters(case), "model_path": "" if model_path is None else str(Path(model_path).resolve()),
+            "vorticity_file": files["estimate"], "vorticity_std_file": files["std"], "piv_file": files["piv"],
+            "slices": estimator_parameter(slice_xs)}
+
+
+def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCase,
+        model_path: str | Path | None = None, recorder: Recorder | None = None, workdir: str | Path | None = None,
+        progress=None, *, slices=None) -> CosimResult:
     """Co-simulate ``case``; ``model_path`` None uses the model bundled in the estimator FMU.
     ``solver_fmu`` is the solver FMU's path, or a plant object with the same interface (the
     replay plant, :class:`orchestration.replay.ReplayPlant`). ``recorder`` (optional) gets
@@ -199,107 +146,30 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
     tmp = tempfile.TemporaryDirectory(prefix="cosim-") if workdir is None else None
     work = Path(workdir or tmp.name)
     work.mkdir(parents=True, exist_ok=True)
-    crop_file, est_file = str(work / "truth_vorticity.npy"), str(work / "estimate_vorticity.npy")
-    piv_file = str(work / "piv_reading.npy") if case.piv != "none" else ""
-    std_file = str(work / "estimate_vorticity_std.npy") if case.field_std else ""
-    t_wall = time.perf_counter()
+    files = {"crop": str(work / "truth_vorticity.npy"), "estimate": str(work / "estimate_vorticity.npy"),
+             "piv": str(work / "piv_reading.npy") if case.piv != "none" else "",
+             "std": str(work / "estimate_vorticity_std.npy") if case.field_std else ""}
+    timings = {"start": time.perf_counter()}
     est = FMU(estimator_fmu, "estimator")
     solver = None
     ok = False
     try:
-        est.initialize({"model_path": "" if model_path is None else str(Path(model_path).resolve()),
-                        "ensemble_size": case.ensemble_size, "variant": case.variant,
-                        "noise_variance_cp": case.noise_variance, "inflation": case.inflation,
-                        "seed": case.filter_seed, "initial_bias": case.initial_bias,
-                        "initial_variance": case.initial_variance, "vorticity_file": est_file,
-                        "vorticity_std_file": std_file,
-                        "vorticity_every": case.field_every, "slices": estimator_parameter(slice_xs),
-                        "noise_variance_vorticity": case.slice_noise_variance,
-                        "model_error": bool(case.model_error), "piv_file": piv_file,
-                        "process_noise_variance": float(case.process_noise_variance)})
-        card = json.loads(est.string("card_summary"))
-        digest = est.string("card_digest")
+        est.initialize(estimator_parameters(case, model_path, files, slice_xs))
+        card, digest = CardSummary.from_json(est.string("card_summary")), est.string("card_digest")
         h = float(est.real(["model_dt"])[0])
         solver = FMU(solver_fmu, "solver") if isinstance(solver_fmu, str | Path) else solver_fmu
-        t_init = time.perf_counter()
-        solver.initialize(solver_parameters(case, card, h, crop_file))
-        t_ready = time.perf_counter()
+        timings["estimator_ready"] = time.perf_counter()
+        solver.initialize(solver_parameters(case, card, h, files["crop"]))
+        timings["solver_ready"] = time.perf_counter()
         check_against_card(solver, card)
-        ny, ks = int(card["crop_ny"]), len(slice_xs)
-        sol_sl, est_sl = variable_names(check_slices(solver, est), ny), variable_names(range(1, ks + 1), ny)
-        std = np.sqrt(case.noise_variance) * np.asarray(card["cp_std"]) if case.sensor_noise else 0.0
-        sensors = SensorModel(noise_std=tuple(np.broadcast_to(std, (N_SENSORS,))), bias=case.sensor_bias,
-                              dropout=case.dropout, seed=case.sensor_seed)
-        rng = sensors.generator()
-        sl_std = math.sqrt(case.slice_noise_variance) * card["vorticity_scale"] if case.sensor_noise else 0.0
-        slice_sensors = SensorModel(noise_std=sl_std, n_sensors=max(ks * ny, 1), seed=case.slice_sensor_seed)
-        rng_sl = slice_sensors.generator()
-
-        piv = PivSensor(card, case, std=sl_std) if piv_file else None
-
-        def read_slices():
-            """(truth, reading) of the slices, flat in ``sol_sl`` order; (None, None) without slices."""
-            if not ks:
-                return None, None
-            truth = solver.real(sol_sl)
-            return truth, slice_sensors.read(truth, rng_sl)
-        n_steps = int(round(case.t_final / h))
+        link = _Link(solver, est, card, slice_xs, check_slices(solver, est))
+        sensors = SensorChain.build(case, card, len(slice_xs), files["piv"])
+        rec = _Record(case, card, digest, h, link, files, recorder)
         if recorder is not None:
-            recorder.begin({"case": asdict(case), "card_digest": digest, "card": card, "dt": h,
+            recorder.begin({"case": case.to_dict(), "card_digest": digest, "card": card.to_dict(), "dt": h,
                             "slice_x": list(slice_xs), "piv": case.piv})
-        rows, fields = _Rows(), _Fields()
-        slice_rows = []
-
-        def sample(k: int, reading: np.ndarray, sl_truth=None, sl_reading=None, crop=None, piv_field=None) -> None:
-            """One row of the record; ``crop`` is the truth crop when the caller has already read it,
-            ``piv_field`` the PIV reading of this step (recorded only)."""
-            sl = None if not ks else (sl_truth.reshape(ks, ny), np.full((ks, ny), np.nan) if sl_reading is None
-                                      else sl_reading.reshape(ks, ny))
-            if sl is not None:
-                slice_rows.append(sl)
-            truth = dict(zip(LOADS, solver.real(LOADS), strict=True))
-            truth["Cp"] = solver.real(CP)
-            e = dict(zip(EST + HEALTH, est.real(EST + HEALTH), strict=True))
-            cpe = est.real(CP_EST)
-            e["Cp_mean"], e["Cp_std"] = cpe[:N_SENSORS], cpe[N_SENSORS:]
-            e["n_assimilated"] = int(est.integer(["n_assimilated"])[0])  # Cp sensors + slice/PIV nodes used
-            rows.add(k * h, truth, reading, e)
-            snap = None
-            if k % case.field_every == 0 and Path(crop_file).exists():  # both FMUs write at k = 0 too
-                snap = (np.load(crop_file) if crop is None else crop,
-                        np.load(est_file) if Path(est_file).exists() else None)
-                fields.add(k * h, *snap, np.load(std_file) if std_file and Path(std_file).exists() else None)
-            if recorder is not None:
-                recorder.step(k * h, truth, reading, e, snap, slices=sl, piv=piv_field)
-
-        sample(0, np.full(N_SENSORS, np.nan), solver.real(sol_sl) if ks else None)
-        # Jacobi: every unit steps from the values of the previous point (the solver's initial
-        # outputs for the first step, as libcosim transfers them after initialisation)
-        previous = (sensors.read(solver.real(CP), rng), read_slices()[1]) if case.order == "jacobi" else None
-        t_loop = time.perf_counter()
-        for k in range(1, n_steps + 1):
-            t = (k - 1) * h
-            if case.order == "jacobi":
-                est.set(dict(zip(CP, previous[0], strict=True)))
-                if ks:
-                    est.set(dict(zip(est_sl, previous[1], strict=True)))
-            solver.do_step(t, h)
-            reading = sensors.read(solver.real(CP), rng)
-            sl_truth, sl_reading = read_slices()
-            crop = piv_field = None
-            if piv is not None:  # the field after the solver's step, written before the estimator's
-                crop = np.load(crop_file)
-                piv_field = piv.write(piv_file, crop, float(solver.real(["alpha"])[0]))
-            if case.order == "gauss-seidel":
-                est.set(dict(zip(CP, reading if case.pressure else np.full(N_SENSORS, np.nan), strict=True)))
-                if ks:
-                    est.set(dict(zip(est_sl, sl_reading, strict=True)))
-            est.do_step(t, h)
-            previous = (reading, sl_reading)
-            sample(k, reading, sl_truth, sl_reading, crop, piv_field)
-            if progress is not None:
-                progress(k, n_steps)
-        t_end = time.perf_counter()
+        n_steps = int(round(case.t_final / h))
+        _loop(link, sensors, rec, case, h, n_steps, files, progress, timings)
         ok = True
     finally:
         if solver is not None:
@@ -309,92 +179,117 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             recorder.end() if ok else recorder.abort()
         if tmp is not None:
             tmp.cleanup()
-    timings = {"estimator_init_s": t_init - t_wall, "solver_init_s": t_ready - t_init,
-               "loop_s": t_end - t_loop, "steps": n_steps, "per_step_ms": 1e3 * (t_end - t_loop) / max(n_steps, 1)}
-    res = rows.result(fields, card, digest, case, timings)
-    if case.field_std:
-        res.std_fields = fields.stack(fields.std)
-    if ks:
-        res.slice_x = slice_xs
-        res.slice_truth = np.array([r[0] for r in slice_rows])
-        res.slice_readings = np.array([r[1] for r in slice_rows])
-    return res
+    t0, t1, t2 = timings["start"], timings["estimator_ready"], timings["solver_ready"]
+    loop_s = timings["end"] - timings["loop"]
+    return rec.result({"estimator_init_s": t1 - t0, "solver_init_s": t2 - t1, "loop_s": loop_s, "steps": n_steps,
+                       "per_step_ms": 1e3 * loop_s / max(n_steps, 1)})
 
 
-class PivSensor:
-    """The PIV plane's reading of the truth crop: noise of std ``std`` (physical vorticity) on every
-    node, NaN where nothing is measured — with ``case.piv`` 'shadow', the body and its shadow at the
-    true α (``estimator_fmu.observations.piv_mask``; the outline is the solver's own NACA 0012,
-    ``solver_fmu.bodies``, as the light meets the real body)."""
-
-    def __init__(self, card: dict, case: CosimCase, std: float):
-        from solver_fmu.bodies import make_body
-        from solver_fmu.config import BodyConfig, MotionConfig
-
-        # the card's crop nodes and pivot (the estimator FMU's card_summary), never re-derived
-        self.x, self.y = np.asarray(card["crop_x"], float), np.asarray(card["crop_y"], float)
-        self.outline = make_body(BodyConfig(), float(card["dx"])).points
-        # cards older than the pivot entry were trained with the solver's default pivot
-        self.pivot = tuple(card["pivot"]) if card.get("pivot") is not None else MotionConfig().pivot
-        self.case, self.std = case, float(std)
-        self.rng = np.random.default_rng(case.slice_sensor_seed)
-        self._mask_at: tuple[float, np.ndarray] | None = None  # (α, mask): α is fixed in the shadow study
-
-    def mask(self, alpha: float) -> np.ndarray:
-        from estimator_fmu.observations import piv_mask
-
-        if self.case.piv == "full":
-            return np.ones((len(self.y), len(self.x)), bool)
-        if self._mask_at is None or self._mask_at[0] != alpha:
-            self._mask_at = (alpha, piv_mask(self.x, self.y, self.outline, self.pivot, alpha, self.case.piv_sheet))
-        return self._mask_at[1]
-
-    def write(self, path: str, truth: np.ndarray, alpha: float) -> np.ndarray:
-        """Write the reading of ``truth`` to ``path`` (``.npy``, atomically) and return it."""
-        from solver_fmu.files import atomic_path
-
-        truth = np.asarray(truth, np.float64)
-        if truth.shape != (len(self.y), len(self.x)):
-            raise CosimError(f"PIV: the solver's crop is {truth.shape}, the card's {(len(self.y), len(self.x))}")
-        f = truth + self.std * self.rng.standard_normal(truth.shape)
-        m = self.mask(alpha)
-        f[~m] = np.nan
-        with atomic_path(path) as tmp:
-            np.save(tmp, f)
-        return f
+def _loop(link, sensors, rec, case, h, n_steps, files, progress, timings) -> None:
+    """Per communication point: set inputs → doStep → get outputs → record."""
+    gauss_seidel = case.order == "gauss-seidel"
+    rec.sample(0, sensors.initial(link))
+    # Jacobi: every unit steps from the values of the previous point (the solver's initial
+    # outputs for the first step, as libcosim transfers them after initialisation)
+    previous = None if gauss_seidel else sensors.read(link, files["crop"], with_piv=False)
+    timings["loop"] = time.perf_counter()
+    for k in range(1, n_steps + 1):
+        t = (k - 1) * h
+        if not gauss_seidel:
+            link.set_estimator_inputs(previous, pressure=True)
+        link.solver.do_step(t, h)
+        obs = sensors.read(link, files["crop"])  # after the solver's step; the PIV file before the estimator's
+        if gauss_seidel:
+            link.set_estimator_inputs(obs, pressure=case.pressure)
+        link.est.do_step(t, h)
+        previous = obs
+        rec.sample(k, obs)
+        if progress is not None:
+            progress(k, n_steps)
+    timings["end"] = time.perf_counter()
 
 
-class _Rows:
-    def __init__(self):
-        self.t, self.truth, self.readings, self.est = [], [], [], []
+class _Link:
+    """The two units and the variable names resolved once: the solver's outputs the sensors read,
+    the estimator's inputs they feed, the outputs the record takes."""
 
-    def add(self, t, truth, reading, est):
+    def __init__(self, solver, est, card: CardSummary, slice_xs, solver_slices):
+        self.solver, self.est, self.slice_xs = solver, est, tuple(slice_xs)
+        self.ny, self.ks = int(card.crop_ny), len(slice_xs)
+        self.solver_slice_names = variable_names(solver_slices, self.ny)
+        self.est_slice_names = variable_names(range(1, self.ks + 1), self.ny)
+
+    def set_estimator_inputs(self, obs, pressure: bool) -> None:
+        self.est.set(dict(zip(CP, obs.cp if pressure else np.full(N_SENSORS, np.nan), strict=True)))
+        if self.ks:
+            self.est.set(dict(zip(self.est_slice_names, obs.slice_reading, strict=True)))
+
+    def truth(self) -> dict:
+        truth = dict(zip(LOADS, self.solver.real(LOADS), strict=True))
+        truth["Cp"] = self.solver.real(CP)
+        return truth
+
+    def estimate(self) -> dict:
+        e = dict(zip(EST + HEALTH, self.est.real(EST + HEALTH), strict=True))
+        cpe = self.est.real(CP_EST)
+        e["Cp_mean"], e["Cp_std"] = cpe[:N_SENSORS], cpe[N_SENSORS:]
+        e["n_assimilated"] = int(self.est.integer(["n_assimilated"])[0])  # Cp sensors + slice/PIV nodes used
+        return e
+
+
+class _Record:
+    """The in-memory record of a run (rows, snapshots, slices), and the recorder it feeds."""
+
+    def __init__(self, case, card, digest, h, link, files, recorder):
+        self.case, self.card, self.digest, self.h, self.link, self.files = case, card, digest, h, link, files
+        self.recorder = recorder
+        self.t, self.truth, self.readings, self.est, self.slice_rows = [], [], [], [], []
+        self.fields_t, self.true, self.est_f, self.std = [], [], [], []
+
+    def sample(self, k: int, obs) -> None:
+        """One row: the truth and estimate now, the reading of this step, a snapshot every field_every."""
+        ks, ny, t = self.link.ks, self.link.ny, k * self.h
+        sl = None
+        if ks:
+            sl = (obs.slice_truth.reshape(ks, ny), np.full((ks, ny), np.nan) if obs.slice_reading is None
+                  else obs.slice_reading.reshape(ks, ny))
+            self.slice_rows.append(sl)
+        truth, e = self.link.truth(), self.link.estimate()
         self.t.append(t)
         self.truth.append(truth)
-        self.readings.append(np.asarray(reading, float))
-        self.est.append(est)
+        self.readings.append(np.asarray(obs.cp, float))
+        self.est.append(e)
+        snap = None
+        f = self.files
+        if k % self.case.field_every == 0 and Path(f["crop"]).exists():  # both FMUs write at k = 0 too
+            snap = (np.load(f["crop"]) if obs.crop is None else obs.crop,
+                    np.load(f["estimate"]) if Path(f["estimate"]).exists() else None)
+            std = np.load(f["std"]) if f["std"] and Path(f["std"]).exists() else None
+            self.fields_t.append(t)
+            self.true.append(snap[0])
+            self.est_f.append(snap[1] if snap[1] is not None else np.full_like(snap[0], np.nan))
+            self.std.append(std if std is not None else np.full_like(snap[0], np.nan))
+        if self.recorder is not None:
+            self.recorder.step(t, truth, obs.cp, e, snap, slices=sl, piv=obs.piv)
 
-    def result(self, fields, card, digest, case, timings) -> CosimResult:
+    def result(self, timings: dict) -> CosimResult:
+        stack = _stack
         truth = {q: np.array([r[q] for r in self.truth]) for q in self.truth[0]}
         est = {q: np.array([r[q] for r in self.est]) for q in self.est[0]}
-        return CosimResult(np.asarray(self.t), truth, np.asarray(self.readings), est, np.asarray(fields.t),
-                           fields.stack(fields.true), fields.stack(fields.est), list(card["crop"]), card, digest,
-                           case, timings)
+        res = CosimResult(np.asarray(self.t), truth, np.asarray(self.readings), est, np.asarray(self.fields_t),
+                          stack(self.true), stack(self.est_f), list(self.card.crop), self.card, self.digest,
+                          self.case, timings)
+        if self.case.field_std:
+            res.std_fields = stack(self.std)
+        if self.link.ks:
+            res.slice_x = self.link.slice_xs
+            res.slice_truth = np.array([r[0] for r in self.slice_rows])
+            res.slice_readings = np.array([r[1] for r in self.slice_rows])
+        return res
 
 
-class _Fields:
-    def __init__(self):
-        self.t, self.true, self.est, self.std = [], [], [], []
-
-    def add(self, t, true, est, std=None):
-        self.t.append(t)
-        self.true.append(true)
-        self.est.append(est if est is not None else np.full_like(true, np.nan))
-        self.std.append(std if std is not None else np.full_like(true, np.nan))
-
-    @staticmethod
-    def stack(a):
-        return np.asarray(a, np.float32) if a else np.zeros((0, 0, 0), np.float32)
+def _stack(a):
+    return np.asarray(a, np.float32) if a else np.zeros((0, 0, 0), np.float32)
 
 
 def errors(res: CosimResult) -> dict:

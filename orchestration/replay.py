@@ -24,10 +24,12 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from solver_fmu.config import wake_fields, wake_parameter
+from latentgust_contract.card import CardSummary
+from solver_fmu.config import wake_fields
 
 from .errors import CosimError, ModelCardMismatchError
 
@@ -111,19 +113,18 @@ class ReplaySource:
     @classmethod
     def from_cosim(cls, res, name: str | None = None) -> ReplaySource:
         """The truth of a finished co-simulation (:class:`orchestration.master.CosimResult`)."""
-        card, h = res.card, float(res.t[1] - res.t[0])
+        card, h = res.card, float(res.t[1] - res.t[0])  # the estimator FMU's CardSummary
         steps = np.rint(np.asarray(res.fields_t) / h).astype(int)
         c = res.case
         return cls(name=name or c.name, t=np.asarray(res.t, float),
                    loads={q: np.asarray(res.truth[q], float) for q in LOADS}, cp=np.asarray(res.truth["Cp"], float),
-                   sensor_fraction=np.asarray(card["sensor_fraction"], float), reynolds=float(card["reynolds"]),
-                   dx=float(card["dx"]), crop=tuple(float(v) for v in card["crop"]),
-                   crop_shape=(int(card["crop_ny"]), int(card["crop_nx"])),
+                   sensor_fraction=np.asarray(card.sensor_fraction, float), reynolds=card.reynolds,
+                   dx=card.dx, crop=tuple(card.crop), crop_shape=(card.crop_ny, card.crop_nx),
                    vorticity=np.asarray(res.true_fields, np.float32) if len(steps) else None,
                    field_steps=steps if len(steps) else None,
                    params={"motion": c.motion, "K": c.K, "Dy": c.Dy, "sigma": c.sigma, "y0": c.y0, "t0": c.t0,
                            "start": c.start, "source": "co-simulation"},
-                   wake=card.get("wake"))
+                   wake=card.wake)
 
     def case(self, **overrides):
         """A :class:`CosimCase` that records this source's parameters (the master's ``case``)."""
@@ -137,12 +138,13 @@ class ReplaySource:
         return CosimCase(**kw)
 
 
-def check_source(src: ReplaySource, card: dict, n_steps: int | None = None, field_every: int | None = None) -> None:
-    """Raise :class:`ReplayMismatchError` listing every way ``src`` does not fit ``card`` (the
-    estimator FMU's ``card_summary`` or a card.json's flattened view, see :func:`card_view`),
-    a run of ``n_steps`` steps, or snapshots every ``field_every`` steps."""
+def check_source(src: ReplaySource, card, n_steps: int | None = None, field_every: int | None = None) -> None:
+    """Raise :class:`ReplayMismatchError` listing every way ``src`` does not fit ``card`` (a
+    :class:`latentgust_contract.card.CardSummary`, or anything with its ``dt``, ``reynolds``, ``dx``,
+    ``crop``, ``crop_ny``, ``crop_nx``, ``sensor_fraction`` and ``wake``), a run of ``n_steps``
+    steps, or snapshots every ``field_every`` steps."""
     bad = []
-    h = float(card["dt"])
+    h = float(card.dt)
     t = np.asarray(src.t, float)
     if len(t) < 2:
         bad.append(f"time: {len(t)} sample(s), at least 2 needed")
@@ -159,13 +161,13 @@ def check_source(src: ReplaySource, card: dict, n_steps: int | None = None, fiel
         if got.shape != want.shape or not np.allclose(got, want, rtol=0, atol=tol):
             bad.append(f"{label}: recording {got.tolist()} vs card {want.tolist()}")
 
-    cmp("sensor_fraction", src.sensor_fraction, card["sensor_fraction"], 1e-9)
-    cmp("reynolds", src.reynolds, card["reynolds"], 1e-9)
-    cmp("dx", src.dx, card["dx"], 1e-12)
-    cmp("crop", src.crop, card["crop"], 1e-9)
-    cmp("crop shape (ny, nx)", src.crop_shape, [card["crop_ny"], card["crop_nx"]], 0)
-    if src.wake != UNRECORDED and src.wake != card.get("wake"):
-        bad.append(f"wake: recording {src.wake} vs card {card.get('wake')} (None: vorticity dropped at the edge)")
+    cmp("sensor_fraction", src.sensor_fraction, card.sensor_fraction, 1e-9)
+    cmp("reynolds", src.reynolds, card.reynolds, 1e-9)
+    cmp("dx", src.dx, card.dx, 1e-12)
+    cmp("crop", src.crop, card.crop, 1e-9)
+    cmp("crop shape (ny, nx)", src.crop_shape, [card.crop_ny, card.crop_nx], 0)
+    if src.wake != UNRECORDED and src.wake != card.wake:
+        bad.append(f"wake: recording {src.wake} vs card {card.wake} (None: vorticity dropped at the edge)")
     if src.cp.shape != (len(t), N_SENSORS):
         bad.append(f"Cp: shape {src.cp.shape}, expected ({len(t)}, {N_SENSORS})")
     for q in LOADS:
@@ -185,17 +187,10 @@ def check_source(src: ReplaySource, card: dict, n_steps: int | None = None, fiel
         raise ReplayMismatchError(bad, f"recording {src.name!r}")
 
 
-def card_view(card: dict) -> dict:
-    """A card.json flattened like the estimator FMU's ``card_summary`` (what :func:`check_source`
-    reads), without loading the estimator package."""
-    g = card["grid"]
-    return {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "crop": [float(v) for v in g["crop"]],
-            "crop_nx": len(g["x"]), "crop_ny": len(g["y"]), "sensor_fraction": [float(v) for v in g["sensor_fraction"]],
-            "dt": float(card["forecast"]["dt"]), "wake": g.get("wake")}
-
-
-def read_card_view(model_dir: str | Path) -> dict:
-    return card_view(json.loads((Path(model_dir) / "card.json").read_text()))
+def read_card_summary(model_dir: str | Path) -> CardSummary:
+    """The card summary of a model folder's card.json (what the estimator FMU publishes), without
+    loading the estimator package."""
+    return CardSummary.from_card(json.loads((Path(model_dir) / "card.json").read_text()))
 
 
 class ReplayPlant:
@@ -212,10 +207,10 @@ class ReplayPlant:
         ``crop_every``, the grid); checks Δt and the grid of the parameters against the recording."""
         self._p = dict(params)
         h = float(params["communication_step"])
-        view = {"dt": h, "reynolds": params["reynolds"], "dx": params["dx"],
-                "crop": [params[f"crop[{i}]"] for i in range(1, 5)], "crop_ny": self.src.crop_shape[0],
-                "crop_nx": self.src.crop_shape[1], "sensor_fraction": self.src.sensor_fraction,
-                "wake": wake_fields(str(params.get("wake", "drop")))}
+        view = SimpleNamespace(dt=h, reynolds=params["reynolds"], dx=params["dx"],
+                               crop=[params[f"crop[{i}]"] for i in range(1, 5)], crop_ny=self.src.crop_shape[0],
+                               crop_nx=self.src.crop_shape[1], sensor_fraction=self.src.sensor_fraction,
+                               wake=wake_fields(str(params.get("wake", "drop"))))
         check_source(self.src, view, field_every=int(params.get("crop_every", 1)) if self._crop_file() else None)
         if abs(start_time) > 1e-12:
             raise ReplayMismatchError([f"start time {start_time}: a recording replays from t = 0"])
@@ -257,10 +252,11 @@ class ReplayPlant:
         return np.asarray(out, float)
 
     def string(self, name: str) -> str:
-        if name != "wake":
+        if name != "wake_config":
             raise KeyError(f"replay plant: no string variable {name!r}")
         # a recording that does not say which rule made it takes the one the master asked for
-        return str(self._p.get("wake", "drop")) if self.src.wake == UNRECORDED else wake_parameter(self.src.wake)
+        wake = wake_fields(str(self._p.get("wake", "drop"))) if self.src.wake == UNRECORDED else self.src.wake
+        return json.dumps(wake, sort_keys=True)
 
     def integer(self, names) -> list[int]:
         table = {"crop_ny": self.src.crop_shape[0], "crop_nx": self.src.crop_shape[1]}
@@ -293,7 +289,7 @@ def replay(source: ReplaySource, estimator_fmu: str | Path, model_path: str | Pa
     from .master import run
 
     case = case or source.case(**case_overrides)
-    view = read_card_view(model_path)
-    check_source(source, view, int(round(case.t_final / view["dt"])), case.field_every)
+    card = read_card_summary(model_path)
+    check_source(source, card, int(round(case.t_final / card.dt)), case.field_every)
     return run(ReplayPlant(source), estimator_fmu, case, model_path=model_path, recorder=recorder, progress=progress)
 

@@ -14,42 +14,19 @@ rows i = 1 … crop_ny.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from .errors import CosimError, SliceMismatchError
+from latentgust_contract.case import slice_choice  # noqa: F401 — re-exported
+from latentgust_contract.signals import N_SLICES
 
-#: the estimator FMU's declared slice inputs (``omega_slice[1..3, *]``)
-N_SLICES_MAX = 3
-CHOICES = {"none": 0, "0": 0, "1": 1, "2": 2, "3": 3}
+from .errors import SliceMismatchError
 
-
-def slice_choice(value) -> int | tuple[float, ...]:
-    """Normalise a slice choice: 'none' / '1' / '3' / an int 0…3 → the count; a sequence of x → a
-    tuple of floats (at most 3, finite, distinct). Raises :class:`CosimError`."""
-    want = "'none', a count 0…3 ('1': x = −0.3, '3': all three) or a sequence of ≤ 3 slice x positions"
-    if isinstance(value, str):
-        if value.strip().lower() not in CHOICES:
-            raise CosimError(f"slices = {value!r}: expected {want}")
-        return CHOICES[value.strip().lower()]
-    if isinstance(value, bool):
-        raise CosimError(f"slices = {value!r}: expected {want}")
-    if isinstance(value, int | np.integer):
-        if not 0 <= int(value) <= N_SLICES_MAX:
-            raise CosimError(f"slices = {value!r}: expected {want}")
-        return int(value)
-    if isinstance(value, Sequence | np.ndarray):
-        try:
-            xs = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
-            raise CosimError(f"slices = {value!r}: expected {want}") from None
-        if len(xs) > N_SLICES_MAX or not all(math.isfinite(v) for v in xs) or len(set(xs)) != len(xs):
-            raise CosimError(f"slices = {value!r}: expected {want} (finite, distinct)")
-        return xs
-    raise CosimError(f"slices = {value!r}: expected {want}")
+#: the estimator FMU's declared slice inputs (``omega_slice[1..3, *]``); the case's slice choice
+#: (:func:`slice_choice`) is the contract's
+N_SLICES_MAX = N_SLICES
 
 
 def solver_slice_x(solver_fmu: str | Path) -> tuple[float, ...]:

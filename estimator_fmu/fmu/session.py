@@ -13,12 +13,11 @@ a ``numpy.random.default_rng(seed)`` that first draws the initial ensemble.
 from __future__ import annotations
 
 import hashlib
-import json
-import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from latentgust_contract.settings import EstimatorSettings
 
 from ..errors import ConfigError, ShapeError
 from ..fastpath import DenseStack, latent_dynamics, pressure_observation
@@ -30,66 +29,6 @@ from ..observations import column_vorticity, concat, masked_vorticity, slice_mas
 VARIANTS = {"auto": Variant.AUTO, "senkf": Variant.SENKF, "es": Variant.ES_ENKF}
 #: physical output name → (loads-head slice name, normalisation name)
 LOADS = {"C_L": ("CL", "cl"), "C_D": ("CD", "cd"), "alpha": ("alpha", "alpha"), "alpha_dot": ("alphadot", "alpha_dot")}
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """Filter settings (paper §3.1 defaults). ``noise_variance_cp`` is in normalised Cp units;
-    ``model_error`` True adds the card's per-sensor representation error of the pressure head
-    (``observation_error.cp_variance``, same units) to it, so Σ_y = (noise + model error) per
-    sensor; ``initial_latent`` None: the card's encoded steady state; the initial ensemble is
-    N(initial_latent + initial_bias, initial_variance I). ``slices``: x (c) of the vertical
-    vorticity slices assimilated besides the pressure (empty: pressure only), each the crop column
-    that ``slice_mask`` picks; ``noise_variance_vorticity`` is in normalised vorticity units
-    (ω / the card's vorticity scale; physical variance = value · scale²). ``piv`` True assimilates
-    a PIV field besides the pressure: every crop node is in the operator, and the nodes a reading
-    leaves NaN (the body, its shadow, outside the light sheet) drop out of that cycle's analysis;
-    its Σ_y is ``noise_variance_vorticity`` (plus the model error). Slices and PIV exclude each
-    other (a PIV field holds the slices)."""
-
-    ensemble_size: int = 200
-    variant: str = "auto"
-    noise_variance_cp: float = 1e-4
-    inflation: float = 1.0
-    seed: int = 0
-    initial_bias: float = 0.01
-    initial_variance: float = 1e-4
-    initial_latent: tuple[float, ...] | None = None
-    model_error: bool = True
-    slices: tuple[float, ...] = ()
-    noise_variance_vorticity: float = 1e-1
-    piv: bool = False
-    process_noise_variance: float | None = None  # None: the card's Q; a value v: Q = v·I (normalised latent units)
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.ensemble_size, int) and 2 <= self.ensemble_size <= 100000):
-            raise ConfigError("ensemble_size", self.ensemble_size, "an integer M in [2, 100000]")
-        if self.variant not in VARIANTS:
-            raise ConfigError("variant", self.variant, f"one of {sorted(VARIANTS)}")
-        try:
-            xs = tuple(float(v) for v in self.slices)
-        except (TypeError, ValueError):
-            raise ConfigError("slices", self.slices, "a sequence of slice x positions (c)") from None
-        if not all(math.isfinite(v) for v in xs):
-            raise ConfigError("slices", self.slices, "finite x positions")
-        object.__setattr__(self, "slices", xs)
-        for name in ("noise_variance_cp", "noise_variance_vorticity", "initial_variance", "inflation"):
-            v = getattr(self, name)
-            if not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
-                raise ConfigError(name, v, "a positive finite number")
-        if not (isinstance(self.initial_bias, float | int) and math.isfinite(self.initial_bias)):
-            raise ConfigError("initial_bias", self.initial_bias, "a finite number")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise ConfigError("seed", self.seed, "an integer ≥ 0")
-        if not isinstance(self.model_error, bool):
-            raise ConfigError("model_error", self.model_error, "True or False")
-        v = self.process_noise_variance
-        if v is not None and not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
-            raise ConfigError("process_noise_variance", v, "None (the card's Q) or a positive finite variance")
-        if not isinstance(self.piv, bool):
-            raise ConfigError("piv", self.piv, "True or False")
-        if self.piv and xs:
-            raise ConfigError("piv", True, "no slices as well (a PIV field holds them): slices () or piv False")
 
 
 def cp_variances(model, settings: EstimatorSettings) -> np.ndarray:
@@ -150,7 +89,7 @@ class OnlineEstimator:
         obs = Observation(_SameEnsemble(obs.h), obs.d, obs.R, obs.blocks)
         self.hmm = HMM(dyn, obs, InitialEnsemble(mu + settings.initial_bias, settings.initial_variance),
                        dt=model.forecast.dt)
-        self.enkf = EnKF(variant=VARIANTS[settings.variant], inflation=settings.inflation, dtype=np.float64)
+        self.enkf = EnKF(variant=VARIANTS[settings.variant], dtype=np.float64, **settings.filter_options())
         self.rng = np.random.default_rng(settings.seed)
         self.E = self.hmm.initial.sample(self.rng, M, np.float64)
         self.k = 0
@@ -270,22 +209,3 @@ class _SameEnsemble:
         if E is not self._E:
             self._Y, self._E = np.array(self.h(E), copy=True), E
         return self._Y
-
-
-def card_summary(card: dict) -> dict:
-    """What a master checks against the solver: Re, Δx, domain, wake rule, crop, crop shape, sensors, model Δt."""
-    g = card["grid"]
-    return {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "crop": [float(v) for v in g["crop"]],
-            "domain": [float(v) for v in g["domain"]],
-            "pivot": [float(v) for v in g["pivot"]] if g.get("pivot") is not None else None,
-            "wake": g.get("wake"),  # WakeConfig fields; None (or absent: a card older than the buffer): dropped
-            "crop_nx": len(g["x"]), "crop_ny": len(g["y"]),
-            "crop_x": [float(v) for v in g["x"]], "crop_y": [float(v) for v in g["y"]],
-            "sensor_fraction": [float(v) for v in g["sensor_fraction"]],
-            "dt": float(card["forecast"]["dt"]), "name": card.get("name", ""),
-            "cp_std": [float(v) for v in card["normalisation"]["cp"]["std"]],
-            "vorticity_scale": float(card["normalisation"]["vorticity"]["scale"])}
-
-
-def card_json(card: dict) -> str:
-    return json.dumps(card_summary(card), sort_keys=True)

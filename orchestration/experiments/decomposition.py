@@ -21,9 +21,10 @@ def grid(settings: Settings) -> dict:
     """SolverConfig fields of the grid: the model card's (Re, Δx, domain, crop), else the defaults."""
     if not (settings.model / "card.json").is_file():
         return {}
-    g = settings.require_model()["grid"]
-    return {"reynolds": float(g["reynolds"]), "dx": float(g["dx"]), "domain": tuple(g["domain"]),
-            "crop": tuple(g["crop"])}
+    from latentgust_contract.card import CardSummary
+
+    c = CardSummary.from_card(settings.require_model())
+    return {"reynolds": c.reynolds, "dx": c.dx, "domain": c.domain, "crop": c.crop}
 
 
 def configs(settings: Settings) -> dict:

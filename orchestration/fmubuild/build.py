@@ -1,6 +1,7 @@
 """Build the solver and estimator FMUs (pythonfmu 0.7, FMI 2 co-simulation, linux64).
 
-Per FMU: ``pythonfmu build`` on the adapter script with its package copied into ``resources/``
+Per FMU: ``pythonfmu build`` on the adapter script with its package and the contract package
+(``latentgust_contract``: the signal table, the FMU base) copied into ``resources/``
 (the estimator's also gets the model artifact as ``resources/model`` when one is given), then
 four fixes to what pythonfmu writes:
 
@@ -33,6 +34,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 SHIM = Path(__file__).with_name("fmi2_shim.c")
 SOLVER = ("solver_fmu", "solver_fmu/fmu/latentgust_solver.py", "solver_fmu.fmu.latentgust_solver", "LatentGustSolver")
+#: the shared package staged into every FMU beside the adapter's own
+CONTRACT = "latentgust_contract"
 ESTIMATOR = ("estimator_fmu", "estimator_fmu/fmu/latentgust_estimator.py", "estimator_fmu.fmu.latentgust_estimator",
              "LatentGustEstimator")
 
@@ -124,7 +127,8 @@ def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None
         tmp = Path(tmp)
         stage = tmp / "stage"
         stage.mkdir()
-        extra = [str(_stage_package(package, stage))]
+        # the adapter's package and the contract both FMU packages import (signal table, FMU base)
+        extra = [str(_stage_package(package, stage)), str(_stage_package(CONTRACT, stage))]
         if model is not None:
             model = Path(model)
             if not (model / "card.json").is_file():

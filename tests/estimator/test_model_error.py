@@ -11,6 +11,7 @@ import pytest
 from estimator_fmu.artifact import check_card, load_model
 from estimator_fmu.errors import ArtifactSchemaError, ConfigError
 from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator, cp_variances
+from latentgust_contract.errors import ContractError
 from training.train.metrics import observation_error
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny"
@@ -59,7 +60,7 @@ def test_old_card_without_the_block_needs_model_error_off(model, tmp_path):
         OnlineEstimator(m, EstimatorSettings(ensemble_size=8))
     est = OnlineEstimator(m, EstimatorSettings(ensemble_size=8, model_error=False))
     np.testing.assert_allclose(est.hmm.observation.R.variances, 1e-4, rtol=0)
-    with pytest.raises(ConfigError, match="model_error"):
+    with pytest.raises(ContractError, match="model_error"):
         EstimatorSettings(model_error=1)
 
 

@@ -2,6 +2,7 @@
 recording read back, the same pair under libcosim (Jacobi: the one-step lag), each FMU alone
 under fmpy.simulate_fmu with an input file, the card check, and `cosim` without a model."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -98,10 +99,7 @@ def test_libcosim_pair_is_jacobi_with_a_one_step_lag(fmus, model_path, gs_run, g
     log_output_level(CosimLogLevel.ERROR)
     res, _ = gs_run
     jac = run(fmus["solver"], fmus["estimator"], _case(order="jacobi"), model_path=model_path)
-    card = {"reynolds": grid_params["reynolds"], "dx": grid_params["dx"],
-            "domain": [grid_params[f"domain[{i}]"] for i in range(1, 5)],
-            "crop": [grid_params[f"crop[{i}]"] for i in range(1, 5)]}
-    sp = solver_parameters(_case(), card, H, "")
+    sp = solver_parameters(_case(), res.card, H, "")  # the run's card summary: the fixture's grid
     ep = {"model_path": str(model_path), "ensemble_size": 30}
     lc = run_pair(fmus["solver"], fmus["estimator"], sp, ep, H, STEPS, {"solver": CP + ["C_L"], "estimator": EST})
     np.testing.assert_allclose(lc["solver"][:, :11], res.truth["Cp"][1:], rtol=0, atol=1e-12)
@@ -142,7 +140,8 @@ class _StubSolver:
         self.v.update(over)
 
     def string(self, name):
-        return self.v[name]
+        assert name == "wake_config"
+        return json.dumps(wake_fields(self.v["wake"]))
 
     def real(self, names):
         return np.array([self.v[n] for n in names])
@@ -153,9 +152,9 @@ class _StubSolver:
 
 def test_card_check_names_every_mismatch(model_path):
     from estimator_fmu.artifact import read_card
-    from estimator_fmu.fmu.session import card_summary
+    from latentgust_contract.card import CardSummary
 
-    card = card_summary(read_card(model_path))
+    card = CardSummary.from_card(read_card(model_path))
     check_against_card(_StubSolver(), card)  # the fixture's grid: passes
     with pytest.raises(ModelCardMismatchError) as info:
         check_against_card(_StubSolver(reynolds=200.0, **{"sensor_fraction[3]": 0.3}, crop_nx=132), card)
@@ -164,10 +163,10 @@ def test_card_check_names_every_mismatch(model_path):
     assert "wake" not in msg
     with pytest.raises(ModelCardMismatchError, match="wake: solver"):  # a buffer run against dropped data
         check_against_card(_StubSolver(wake="buffer"), card)
-    assert card["wake"] is None and solver_parameters(CosimCase(), card, 0.024, "")["wake"] == "drop"
-    buffered = {**card, "wake": wake_fields("buffer")}
+    assert card.wake is None and solver_parameters(CosimCase(), card, 0.024, "")["wake"] == "drop"
+    buffered = dataclasses.replace(card, wake=wake_fields("buffer"))
     check_against_card(_StubSolver(wake="buffer"), buffered)
-    assert wake_fields(solver_parameters(CosimCase(), buffered, 0.024, "")["wake"]) == buffered["wake"]
+    assert wake_fields(solver_parameters(CosimCase(), buffered, 0.024, "")["wake"]) == buffered.wake
 
 
 def test_cosim_without_a_model_stops_with_a_clear_message(tmp_path, capsys):

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from latentgust_contract.errors import ContractError
 from orchestration.errors import CosimError
 from orchestration.master import CosimCase, PivSensor, run
 from orchestration.recorder import McapRecorder
@@ -32,9 +33,9 @@ def _mcap_grids(path, topic: str) -> list[np.ndarray]:
 
 
 def _summary():
-    from estimator_fmu.fmu.session import card_summary
+    from latentgust_contract.card import CardSummary
 
-    return card_summary(_CARD)
+    return CardSummary.from_card(_CARD)
 
 
 def test_piv_with_nan_nodes_equals_the_masked_operator(model_path):
@@ -76,11 +77,11 @@ def test_piv_with_nan_nodes_equals_the_masked_operator(model_path):
 
 def test_piv_bad_input_is_refused(model_path):
     from estimator_fmu.artifact import load_model
-    from estimator_fmu.errors import ConfigError, ShapeError
+    from estimator_fmu.errors import ShapeError
     from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
 
     model = load_model(model_path)
-    with pytest.raises(ConfigError, match="piv"):
+    with pytest.raises(ContractError, match="piv"):
         EstimatorSettings(piv=True, slices=(0.5,))
     est = OnlineEstimator(model, EstimatorSettings(ensemble_size=10, piv=True))
     with pytest.raises(ShapeError, match="piv"):

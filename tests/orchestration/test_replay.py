@@ -11,7 +11,7 @@ import pytest
 
 from orchestration.errors import ModelCardMismatchError
 from orchestration.master import CosimCase, run
-from orchestration.replay import ReplayMismatchError, ReplaySource, check_source, read_card_view, replay
+from orchestration.replay import ReplayMismatchError, ReplaySource, check_source, read_card_summary, replay
 
 STEPS = 4
 _CARD = Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny" / "card.json"
@@ -88,7 +88,7 @@ def test_replay_of_a_cosimulation_truth_equals_it(live, fmus, model_path):
 
 def test_mismatching_recording_is_refused_before_any_work(stored, fmus, model_path):
     src = ReplaySource.from_file(stored)
-    view = read_card_view(model_path)
+    view = read_card_summary(model_path)
     bad = dataclasses.replace(src, t=src.t * 1.01, sensor_fraction=src.sensor_fraction[::-1].copy(),
                               crop_shape=(src.crop_shape[0] + 1, src.crop_shape[1]))
     with pytest.raises(ReplayMismatchError) as err:

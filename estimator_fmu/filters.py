@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -198,6 +198,8 @@ class EnKF:
     (DAPPER's PertObs: remove the ensemble mean of η and rescale by √(M/(M−1)), see
     :func:`draw_perturbations`), ``perturbations``
     (:class:`Perturbations`). The random generator is passed to each call, never global.
+    Hooks (optional, for diagnostics; they must not modify their arguments): ``on_forecast(Ef)``
+    after every forecast, ``on_analysis(Ea, y)`` after every analysis.
     """
 
     variant: Variant = Variant.AUTO
@@ -205,6 +207,8 @@ class EnKF:
     dtype: type = np.float64
     center_perturbations: bool = False
     perturbations: Perturbations = Perturbations.OBSERVATION
+    on_forecast: Callable[[Array], None] | None = None
+    on_analysis: Callable[[Array, Array], None] | None = None
 
     def __post_init__(self):
         if not isinstance(self.variant, Variant):
@@ -228,11 +232,20 @@ class EnKF:
         if dyn.Q is not None:
             Ef = Ef + dyn.Q.sample(rng, E.shape[0], self.dtype)
         _check_finite(Ef, k, "forecast ensemble E_{k|k-1}")
+        if self.on_forecast is not None:
+            self.on_forecast(Ef)
         return Ef
 
     def analysis(self, E: Array, y: Array, obs: Observation, rng: np.random.Generator,
                  k: int | None = None) -> tuple[Array, CycleInfo]:
         """Analysis ensemble from forecast E and measurement y (NaN = missing component)."""
+        Ea, info = self._analysis(E, y, obs, rng, k)
+        if self.on_analysis is not None:
+            self.on_analysis(Ea, y)
+        return Ea, info
+
+    def _analysis(self, E: Array, y: Array, obs: Observation, rng: np.random.Generator,
+                  k: int | None = None) -> tuple[Array, CycleInfo]:
         M, n = _check_ensemble(E, None, "E")
         E = np.asarray(E, dtype=self.dtype)
         y = np.asarray(y, dtype=self.dtype)

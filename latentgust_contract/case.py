@@ -165,3 +165,35 @@ CosimCase = make_dataclass(
     bases=(_Case,), frozen=True)
 CosimCase.__module__ = __name__
 CosimCase.__doc__ = _Case.__doc__
+
+
+def _flag_rows(selected) -> list:
+    rows = [s for s in ESTIMATOR if s.flag is not None and (not selected or s.flag in selected)]
+    missing = sorted(set(selected) - {s.flag for s in rows})
+    if missing:
+        raise ValueError(f"no signal-table row has the flag(s) {missing}")
+    return rows
+
+
+def add_flags(parser, *selected: str) -> None:
+    """Add the command-line flags of the signal table (all, or the ``selected`` ones, e.g.
+    '--ensemble') to an ``argparse`` parser: the destination is the :class:`CosimCase` field, the
+    default the case's, the help the row's description and range. Boolean rows get
+    ``--name/--no-name``. :func:`flag_values` reads them back."""
+    import argparse
+
+    defaults = {f.name: f.default for f in fields(CosimCase)}
+    for s in _flag_rows(selected):
+        d = defaults[s.case]
+        rng = "" if s.range is None else f"; {s.range.text(integer=s.type == 'Integer')}"
+        text = f"{s.description} (default {d!r}{rng})".replace("%", "%%")
+        if s.type == "Boolean":
+            parser.add_argument(s.flag, dest=s.case, action=argparse.BooleanOptionalAction, default=d, help=text)
+        else:
+            parser.add_argument(s.flag, dest=s.case, type=PY_TYPE[s.type], default=d, help=text,
+                                metavar=s.flag.lstrip("-").upper().replace("-", "_"))
+
+
+def flag_values(args, *selected: str) -> dict:
+    """The :class:`CosimCase` fields the flags of :func:`add_flags` set."""
+    return {s.case: getattr(args, s.case) for s in _flag_rows(selected)}

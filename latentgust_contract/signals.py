@@ -219,7 +219,7 @@ ESTIMATOR: tuple[Signal, ...] = (
        "units ((Cp - mean)/std with the card's constants; physical variance = value * std^2)", 1e-4, range=POSITIVE,
        case="noise_variance", setting="noise_variance_cp", flag="--noise-variance"),
     _p("model_error", "Boolean", "1", "add the card's per-sensor representation error of the pressure head "
-       "(observation_error.cp_variance, normalised Cp units) to noise_variance_cp (default true)", True,
+       "(observation_error.cp_variance, normalised Cp units) to noise_variance_cp", True,
        case="model_error", setting="model_error", flag="--model-error"),
     _p("process_noise_variance", "Real", "1", "process noise Q = value * I per forecast step (normalised latent "
        "units); 0 (default): the card's Q (process_noise.Q, estimated on the validation split)", 0.0,

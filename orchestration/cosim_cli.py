@@ -9,6 +9,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from latentgust_contract.case import add_flags, flag_values
+
 DEFAULT_MODEL = Path("models/latentgust-cpu-v2")
 
 
@@ -23,19 +25,12 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--y0", type=float, default=0.07)
     p.add_argument("--t0", type=float, default=0.5)
     p.add_argument("--t-final", type=float, default=6.0, help="duration (c/U∞; default 6: the paper's 250 snapshots)")
-    p.add_argument("--noise-variance", type=float, default=1e-4, help="pressure noise variance (normalised Cp)")
     p.add_argument("--dropout", type=float, default=0.0)
-    p.add_argument("--ensemble", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--field-every", type=int, default=5, help="vorticity snapshot every N steps")
     p.add_argument("--order", choices=["gauss-seidel", "jacobi"], default="gauss-seidel")
-    p.add_argument("--no-model-error", dest="model_error", action="store_false",
-                   help="estimator Σ_y = sensor noise only (the paper's); default adds the card's pressure-head error")
     p.add_argument("--slices", choices=["none", "1", "3"], default="none",
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")
-    p.add_argument("--slice-noise-variance", type=float, default=1e-1,
-                   help="slice noise variance (normalised vorticity units; default 1e-1)")
+    add_flags(p)  # the estimator's: --ensemble, --seed, --noise-variance, --model-error, … (the signal table)
     p.add_argument("--out", type=Path, default=Path("results/run"), help="output stem: .mcap, .png, .nc")
     p.set_defaults(func=cmd_cosim)
 
@@ -58,9 +53,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
         return 2
     try:
         case = CosimCase(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
-                         noise_variance=args.noise_variance, dropout=args.dropout, ensemble_size=args.ensemble,
-                         filter_seed=args.seed, model_error=args.model_error, field_every=args.field_every,
-                         order=args.order, slices=args.slices, slice_noise_variance=args.slice_noise_variance)
+                         dropout=args.dropout, order=args.order, slices=args.slices, **flag_values(args))
     except CosimError as err:
         print(f"latentgust cosim: error: {err}", file=sys.stderr)
         return 2

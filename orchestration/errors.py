@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from latentgust_contract.errors import CosimError  # the base of every error raised by the co-simulation
 
 __all__ = ["CosimError", "FMUCallError", "ModelCardMismatchError", "ModelNotFoundError", "SliceMismatchError"]

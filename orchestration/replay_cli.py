@@ -15,6 +15,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from latentgust_contract.case import add_flags, flag_values
+
+#: the estimator flags of the signal table this command takes
+FLAGS = ("--noise-variance", "--ensemble", "--seed", "--field-every")
+
 DEFAULT_MODEL = Path("models/latentgust-cpu-v2")
 
 
@@ -25,13 +30,10 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help=f"model artifact (default {DEFAULT_MODEL})")
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
     p.add_argument("--t-final", type=float, default=None, help="replay only up to this time (default: all of it)")
-    p.add_argument("--noise-variance", type=float, default=1e-4, help="pressure noise variance (normalised Cp)")
     p.add_argument("--sensor-noise", action=argparse.BooleanOptionalAction, default=True,
                    help="add the sensor model's noise to the recorded Cp (default on)")
     p.add_argument("--dropout", type=float, default=0.0)
-    p.add_argument("--ensemble", type=int, default=200)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--field-every", type=int, default=5, help="vorticity snapshot every N steps")
+    add_flags(p, *FLAGS)
     p.add_argument("--out", type=Path, default=None, help="output stem (default results/replay/<file stem>)")
     p.set_defaults(func=cmd_replay)
 
@@ -53,8 +55,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return 2
     try:
         src = ReplaySource.from_file(args.file)
-        over = {"noise_variance": args.noise_variance, "sensor_noise": args.sensor_noise, "dropout": args.dropout,
-                "ensemble_size": args.ensemble, "filter_seed": args.seed, "field_every": args.field_every}
+        over = {"sensor_noise": args.sensor_noise, "dropout": args.dropout, **flag_values(args, *FLAGS)}
         if args.t_final is not None:
             over["t_final"] = args.t_final
         out = args.out or Path("results/replay") / src.name

@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from latentgust_contract.case import add_flags
+
 ORDER = ("decomposition", "pressure", "noise", "slices", "shadow", "metrics")
 
 
@@ -37,8 +39,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
     p.add_argument("--data", type=Path, default=None, help="dataset of the test cases (default: the card's)")
     p.add_argument("--t-final", type=float, default=None, help="shorten every run (default: the paper's)")
-    p.add_argument("--ensemble", type=int, default=200)
-    p.add_argument("--field-every", type=int, default=5, help="vorticity snapshot every N cycles")
+    add_flags(p, "--ensemble", "--field-every")  # the signal table's flags (CosimCase defaults)
     p.add_argument("--start", choices=("steady", "rest"), default="steady", help="solver start (default steady)")
     p.add_argument("--substeps", type=int, default=0, help="solver substeps per cycle (0: from the CFL bound)")
     p.add_argument("--max-cases", type=int, default=None, help="metrics: only the first N test cases")
@@ -82,7 +83,7 @@ def cmd_experiments(args: argparse.Namespace) -> int:
 
     try:
         settings = Settings(model=args.model, fmus=args.fmus, data=args.data, fixed_model=args.fixed_model,
-                            t_final=args.t_final, ensemble=args.ensemble, field_every=args.field_every,
+                            t_final=args.t_final, ensemble=args.ensemble_size, field_every=args.field_every,
                             start=args.start, substeps=args.substeps, max_cases=args.max_cases)
     except ExperimentError as err:
         print(f"latentgust experiments: error: {err}", file=sys.stderr)

@@ -17,6 +17,7 @@ import pickle
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
+from latentgust_contract.signals import default
 from solver_fmu.files import atomic_path, write_json_atomic
 
 #: bump to invalidate every cached piece (a change in what a piece computes)
@@ -47,7 +48,7 @@ class Settings:
     data: Path | None = None
     fixed_model: Path = Path("models/latentgust-fixed-alpha-v1")
     t_final: float | None = None
-    ensemble: int = 200
+    ensemble: int = default("ensemble_size")
     field_every: int = 5
     start: str = "steady"
     substeps: int = 0

@@ -9,6 +9,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from latentgust_contract.settings import EstimatorSettings
+from latentgust_contract.signals import ESTIMATOR
+
 from ..master import CosimCase, CosimResult
 from .common import Settings
 
@@ -44,25 +47,22 @@ def replayed(settings: Settings, truth: CosimResult, **overrides) -> CosimResult
     return replay(src, settings.fmu("Estimator"), settings.model, case=replace(truth.case, **overrides))
 
 
+def settings_of(case: CosimCase, **extra) -> EstimatorSettings:
+    """The estimator settings a case sets (the signal table's ``case`` → ``setting`` rows), pressure only
+    (``extra``: the other fields, e.g. slices)."""
+    kw = {row.setting: getattr(case, row.case) for row in ESTIMATOR if row.case and row.setting}
+    kw["process_noise_variance"] = kw["process_noise_variance"] or None  # 0: the card's Q
+    return EstimatorSettings(**{**kw, **extra})
+
+
 def forecast_ensembles(model, res: CosimResult) -> tuple[list[np.ndarray], np.ndarray]:
     """Re-drive the estimator library with ``res``'s readings and settings; returns the forecast
     ensemble E_{k|k−1} of every cycle k = 1…K and the library's C_L means (which equal the FMU's)."""
-    from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
+    from estimator_fmu.fmu.session import OnlineEstimator
 
-    c = res.case
-    est = OnlineEstimator(model, EstimatorSettings(ensemble_size=c.ensemble_size, variant=c.variant,
-                                                   noise_variance_cp=c.noise_variance, inflation=c.inflation,
-                                                   seed=c.filter_seed, initial_bias=c.initial_bias,
-                                                   initial_variance=c.initial_variance))
+    est = OnlineEstimator(model, settings_of(res.case))
     captured: list[np.ndarray] = []
-    forecast = est.enkf.forecast
-
-    def capture(*args, **kw):
-        Ef = forecast(*args, **kw)
-        captured.append(np.array(Ef, copy=True))
-        return Ef
-
-    est.enkf.forecast = capture
+    est.enkf.on_forecast = lambda Ef: captured.append(np.array(Ef, copy=True))
     cl = []
     for y in res.readings[1:]:
         est.step(y)

@@ -44,7 +44,8 @@ class LatentGustSolver(ContractSlave):
         self._steps = 0
         self._slice_cols: list[int] = []
         self.values = dict(alpha_in=0.0, alpha=0.0, alpha_dot=0.0, C_L=0.0, C_D=0.0, Cp=np.zeros(N_SENSORS),
-                           omega_slice=np.full((N_SLICES, N_SLICE_ROWS), np.nan), dt_solver=0.0, wake_config="", crop_nx=0,
+                           omega_slice=np.full((N_SLICES, N_SLICE_ROWS), np.nan), dt_solver=0.0,
+                           wake_config="", crop_nx=0,
                            crop_ny=0, sensor_fraction=np.zeros(N_SENSORS), slice_x=tuple(float(v) for v in SLICE_X),
                            slice_node_x=np.full(N_SLICES, np.nan))
 

@@ -226,6 +226,10 @@ ESTIMATOR: tuple[Signal, ...] = (
        range=NONNEGATIVE, case="process_noise_variance", setting="process_noise_variance"),
     _p("inflation", "Real", "1", "multiplicative inflation of the analysis anomalies (1: none)", 1.0, range=POSITIVE,
        case="inflation", setting="inflation", filter="inflation"),
+    _p("center_perturbations", "Boolean", "1", "centre the observation perturbations of each analysis on their "
+       "ensemble mean and rescale them by sqrt(M/(M-1)) (DAPPER's PertObs; less sampling noise at small M)", False,
+       case="center_perturbations", setting="center_perturbations", filter="center_perturbations",
+       flag="--center-perturbations"),
     _p("seed", "Integer", "1", "seed of the filter's random generator (initial ensemble, perturbations)", 0,
        range=Range(0, None), case="filter_seed", setting="seed", flag="--seed"),
     _p("initial_bias", "Real", "1", "bias added to every component of the initial latent mean (normalised units)",

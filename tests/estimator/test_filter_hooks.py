@@ -46,3 +46,25 @@ def test_settings_route_the_filter_options_of_the_table():
     routed = {row.filter: getattr(s, row.setting) for row in ESTIMATOR if row.filter}
     assert routed == s.filter_options() and "inflation" in routed
     assert {k: getattr(est.enkf, k) for k in routed} == routed
+
+
+def test_a_new_option_is_one_table_row():
+    """``center_perturbations`` was an EnKF constant; its one row in the signal table makes it a
+    setting, a case field, an estimator-FMU parameter and a flag, and reaches the filter."""
+    import argparse
+
+    from estimator_fmu.artifact import load_model
+    from estimator_fmu.fmu.latentgust_estimator import LatentGustEstimator
+    from estimator_fmu.fmu.session import OnlineEstimator
+    from latentgust_contract.case import CosimCase, add_flags, flag_values
+    from latentgust_contract.settings import EstimatorSettings
+    from latentgust_contract.signals import case_parameters
+
+    est = OnlineEstimator(load_model(FIXTURE), EstimatorSettings(ensemble_size=8, center_perturbations=True))
+    assert est.enkf.center_perturbations is True
+    assert EstimatorSettings().center_perturbations is False and CosimCase().center_perturbations is False
+    assert case_parameters(CosimCase(center_perturbations=True))["center_perturbations"] is True
+    assert "center_perturbations" in {v.name for v in LatentGustEstimator(instance_name="t").vars.values()}
+    p = argparse.ArgumentParser()
+    add_flags(p)
+    assert flag_values(p.parse_args(["--center-perturbations"]))["center_perturbations"] is True

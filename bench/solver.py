@@ -114,7 +114,8 @@ def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:
 def run(window: float = 0.3, full: bool = False) -> dict:
     out = {
         # the fixed airfoil's step is 10× the Fig. 4 case's (no gust, no pitch rate): time as many steps
-        "fixed_airfoil_no_gust": measure(SolverConfig(motion=MotionConfig(kind="fixed")), 0.0, 10 * window),
+        "fixed_airfoil_no_gust": measure(SolverConfig(motion=MotionConfig(kind="fixed"), store_interval=None),
+                                         0.0, 10 * window),
         "fig4_ramp_plus_gust_dx0.02": measure(FIG4, 1.0, window),
     }
     if full:

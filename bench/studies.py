@@ -35,7 +35,8 @@ from solver_fmu.timestep import gust_speed
 
 
 def peak_gust_speed(sigma: float, dy: float, y0: float = 0.0, t0: float = 0.3, t_end: float = 0.7) -> dict:
-    cfg = SolverConfig(motion=MotionConfig(kind="fixed"), gust=GustConfig(Dy=dy, sigma_x=sigma, sigma_y=sigma,
+    cfg = SolverConfig(motion=MotionConfig(kind="fixed"), store_interval=None,
+                       gust=GustConfig(Dy=dy, sigma_x=sigma, sigma_y=sigma,
                                                                           y0=y0, t0=t0))
     omega0, force0 = steady_state(cfg)
     s = Solver(cfg, initial_vorticity=omega0)
@@ -58,7 +59,7 @@ def shedding_cylinder(dx: float, x_max: float, y_half: float, t_final: float,
     Vorticity is dropped at the edge (``wake`` None), the rule the domain-size studies of
     docs/verification.md were measured with; the far-wake buffer is checked against a large domain
     on its own (tests/solver/test_wake_slow.py)."""
-    return SolverConfig(wake=None,
+    return SolverConfig(wake=None, store_interval=None,
         body=BodyConfig(kind="circle", size=1.0, center=(0.0, dx / 4), delta=delta),
         motion=MotionConfig(kind="fixed", pivot=(0.0, 0.0)),
         domain=(-2.0, x_max, -y_half, y_half), dx=dx, start="rest", t_final=t_final,

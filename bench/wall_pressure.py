@@ -38,7 +38,8 @@ from solver_fmu.solver import Solver
 STUDY_WAKE = None
 #: The slow tier's pitch + gust case (tests/solver/test_slow_physics.py) and its window.
 PITCH_GUST = SolverConfig(motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.5),
-                          gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05), wake=STUDY_WAKE)
+                          gust=GustConfig(Dy=0.5, sigma_x=0.15, sigma_y=0.15, t0=0.4, y0=0.05), wake=STUDY_WAKE,
+                          store_interval=None)
 PITCH_GUST_WINDOW = (0.2, 1.5)
 #: The Fig. 4 gust passage.
 FIG4_WINDOW = (0.8, 1.6)
@@ -131,7 +132,7 @@ def traction_errors(s: Solver, n_points: int | None = None) -> dict[str, float]:
 # -- cases ----------------------------------------------------------------------------------
 def steady_config(dx: float, alpha_deg: float) -> SolverConfig:
     return SolverConfig(dx=dx, motion=MotionConfig(kind="fixed", alpha0=math.radians(alpha_deg)), t_final=1.0,
-                        wake=STUDY_WAKE)
+                        wake=STUDY_WAKE, store_interval=None)
 
 
 def steady_solver(dx: float, alpha_deg: float, relax: float = FINE_RELAX) -> Solver:

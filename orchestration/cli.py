@@ -74,7 +74,7 @@ def build_config(args: argparse.Namespace):
 
     import numpy as np
 
-    from solver_fmu.cases import CASES, PAPER_STORE_INTERVAL
+    from solver_fmu.cases import CASES
     from solver_fmu.config import BodyConfig, GustConfig, SolverConfig, parse_wake
     from solver_fmu.errors import ConfigError
 
@@ -114,9 +114,9 @@ def build_config(args: argparse.Namespace):
         gust = None
     if args.store_every is not None and args.store_interval is None:
         cfg = cfg.replace(store_interval=None)  # a named case's cadence gives way to --store-every
-    elif args.store_interval is None and args.dt is None and cfg.store_interval is None:
-        # the paper's cadence by default: snapshots exactly every 0.024, adaptive Δt = 0.024/k
-        cfg = cfg.replace(store_interval=PAPER_STORE_INTERVAL)
+    elif args.store_interval is None and args.dt is not None and args.case not in CASES:
+        # SolverConfig's rule: the 0.024 grid on the adaptive ladder, a given Δt without a grid
+        cfg = cfg.replace(store_interval=None)
     if args.wake is not None:  # not through pick(): 'drop' is the value None
         cfg = cfg.replace(wake=parse_wake(args.wake))
     return cfg.replace(body=body, motion=motion, gust=gust, **pick(

@@ -13,12 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .config import GustConfig, MotionConfig, MotionKind, SolverConfig
+from .config import PAPER_STORE_INTERVAL, GustConfig, MotionConfig, MotionKind, SolverConfig
 
 #: Fixed gust values of the paper's family.
 GUST_DX, GUST_X0, GUST_SIGMA_T = 2.0, -0.8, 0.1
-#: The paper's snapshot cadence (3 steps of its Δt_s ≈ 0.008).
-PAPER_STORE_INTERVAL = 0.024
 #: x (c, inertial frame) of the paper's vertical vorticity slices (MISSION §3, §5.3): "pressure + 1
 #: slice" observes the first, "pressure + 3 slices" all three; each slice is the crop column nearest
 #: to its x (``estimator_fmu.observations.slice_mask``), all rows. The solver FMU outputs these.

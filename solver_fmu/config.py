@@ -20,6 +20,26 @@ from .errors import ConfigError
 PAPER_CROP = (-1.5, 3.3, -1.2, 1.2)
 #: Paper's computational domain.
 PAPER_DOMAIN = (-2.0, 4.0, -2.0, 2.0)
+#: The paper's snapshot cadence (3 steps of its Δt_s ≈ 0.008): SolverConfig's storage grid.
+PAPER_STORE_INTERVAL = 0.024
+#: Version of the dict :meth:`SolverConfig.to_dict` writes. A dict without ``config_version`` was
+#: written before it existed and reads with :data:`UNVERSIONED_DEFAULTS` for the fields it lacks.
+CONFIG_VERSION = 1
+#: What a field missing from a dict without ``config_version`` meant when it was written: no
+#: far-wake buffer (vorticity dropped at the edge) and no storage grid (a constant Δt, snapshots
+#: every ``store_every`` steps).
+UNVERSIONED_DEFAULTS = {"wake": None, "store_interval": None}
+
+
+class _DefaultGrid:
+    """The default of ``SolverConfig.store_interval``: the paper's storage grid
+    (:data:`PAPER_STORE_INTERVAL`) on the adaptive Δt ladder, or, with a given ``dt``, none."""
+
+    def __repr__(self) -> str:
+        return "DEFAULT_GRID"
+
+
+DEFAULT_GRID = _DefaultGrid()
 
 
 def _require(cond: bool, parameter: str, value: object, expected: str) -> None:
@@ -301,7 +321,8 @@ DOMAIN_PRESETS: dict[str, DomainPreset] = {p.name: p for p in (
 @dataclass(frozen=True)
 class SolverConfig:
     """One flow case. Defaults: the paper's NACA 0012 at Re = 100, Δx = 0.02, a K = 0.125 ramp,
-    no gust, 6 convective times, stored every 3 steps.
+    no gust, 6 convective times, stored exactly every 0.024 (:data:`PAPER_STORE_INTERVAL`) with the
+    adaptive Δt = 0.024/k: the grid of the CLI, the named cases and the datasets.
 
     ``domain`` is the vorticity-carrying region (x_min, x_max, y_min, y_max) of the inertial
     grid; the velocity is that of an unbounded fluid (lattice Green's function), so nothing
@@ -313,6 +334,9 @@ class SolverConfig:
     (:class:`solver_fmu.timestep.TimeStepLadder`); without, the constant rule Δt = min(fourier·Δx²/ν,
     cfl·Δx/U_ref) with U_ref = U∞ + max|α̇|·r_body + the peak gust-induced speed
     (:func:`solver_fmu.timestep.auto_time_step`). A given ``dt`` must divide ``store_interval``.
+    ``store_interval`` left at its default is the 0.024 grid without ``dt`` and none with one
+    (snapshots every ``store_every`` steps of the constant Δt); give ``store_interval=None`` for the
+    constant rule without ``dt``.
     """
 
     reynolds: float = 100.0
@@ -328,7 +352,8 @@ class SolverConfig:
     cfl: float = 1.0
     fourier: float = 0.3  # accuracy cap a = νΔt/Δx² ≤ fourier (docs/timestep.md)
     store_every: int = 3
-    store_interval: float | None = None  # if set: snapshots exactly at its multiples, Δt = interval/k (adaptive)
+    # snapshots exactly at its multiples, Δt = interval/k (adaptive); None: every store_every steps
+    store_interval: float | None = DEFAULT_GRID  # type: ignore[assignment]
     max_snapshots: int | None = None
     sensors: tuple[float, ...] | None = None  # arc-length fractions; None = the 11 paper sensors
     start: str = "steady"  # "steady" (precursor state at α₀) or "rest"
@@ -336,6 +361,8 @@ class SolverConfig:
     freestream: tuple[float, float] = (1.0, 0.0)
 
     def __post_init__(self) -> None:
+        if self.store_interval is DEFAULT_GRID:
+            object.__setattr__(self, "store_interval", PAPER_STORE_INTERVAL if self.dt is None else None)
         object.__setattr__(self, "domain", tuple(float(v) for v in self.domain))
         object.__setattr__(self, "crop", tuple(float(v) for v in self.crop))
         object.__setattr__(self, "freestream", tuple(float(v) for v in self.freestream))
@@ -442,6 +469,11 @@ class SolverConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
+        """Every field, and ``config_version`` (:data:`CONFIG_VERSION`): :meth:`from_dict` reads it
+        back equal."""
+        return {"config_version": CONFIG_VERSION, **self._fields_dict(keep_none_wake=True)}
+
+    def _fields_dict(self, keep_none_wake: bool = False) -> dict:
         def conv(obj: object) -> object:
             if dataclasses.is_dataclass(obj):
                 return {f.name: conv(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
@@ -452,31 +484,47 @@ class SolverConfig:
             return obj
 
         out = conv(self)
-        if out["wake"] is None:  # a config without the buffer reads (and hashes) as it did before it existed
+        if out["wake"] is None and not keep_none_wake:
             del out["wake"]
         return out  # type: ignore[return-value]
 
     @classmethod
     def from_dict(cls, data: dict) -> SolverConfig:
+        """The config a dict describes. With ``config_version`` missing fields take today's
+        defaults (``from_dict({"config_version": CONFIG_VERSION}) == SolverConfig()``); without it
+        (written before versions) they take :data:`UNVERSIONED_DEFAULTS`: no wake key means the
+        edge dropped the vorticity, no storage interval a constant Δt."""
         data = dict(data)
+        version = data.pop("config_version", None)
+        if version is None:
+            data = {**UNVERSIONED_DEFAULTS, **data}
+        elif version != CONFIG_VERSION:
+            raise ConfigError("config_version", version,
+                              f"{CONFIG_VERSION} (or none: a config written before versions)")
         if isinstance(data.get("body"), dict):
             data["body"] = BodyConfig(**data["body"])
         if "motion" in data and isinstance(data["motion"], dict):
             data["motion"] = MotionConfig(**data["motion"])
         if data.get("gust") is not None and isinstance(data["gust"], dict):
             data["gust"] = GustConfig(**data["gust"])
-        if "wake" not in data:
-            data["wake"] = None  # written before the wake buffer existed: the edge dropped vorticity
-        elif isinstance(data["wake"], dict):
+        if isinstance(data.get("wake"), dict):
             data["wake"] = WakeConfig(**data["wake"])
         return cls(**data)
 
     def to_json(self) -> str:
+        """:meth:`to_dict` as JSON (what result files and datasets store)."""
         return json.dumps(self.to_dict(), sort_keys=True)
+
+    def identity_json(self) -> str:
+        """The JSON the digest and the cache keys hash: every field, sorted, without
+        ``config_version`` and without ``wake`` when it is None, i.e. the form configs had before
+        either existed, so that a config's digest (dataset provenance, precursor cache keys) does
+        not change with the dict's format."""
+        return json.dumps(self._fields_dict(), sort_keys=True)
 
     def digest(self) -> str:
         """Stable hash of every parameter (provenance, cache keys)."""
-        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+        return hashlib.sha256(self.identity_json().encode()).hexdigest()[:16]
 
 
 AlphaFunction = Callable[[float], float]

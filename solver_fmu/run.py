@@ -38,7 +38,7 @@ def precursor_config(cfg: SolverConfig) -> SolverConfig:
 
 
 def _precursor_key(pre: SolverConfig) -> str:
-    return hashlib.sha256(pre.to_json().encode()).hexdigest()[:20]
+    return hashlib.sha256(pre.identity_json().encode()).hexdigest()[:20]
 
 
 #: Convective times the steady precursor is relaxed at a case's own Δt before t = 0 (the loads of
@@ -46,12 +46,12 @@ def _precursor_key(pre: SolverConfig) -> str:
 RELAX_TIME = 0.6
 
 
-def _load_state(path: Path, expected: dict) -> tuple[np.ndarray, np.ndarray, dict | None] | None:
+def _load_state(path: Path, expected: SolverConfig) -> tuple[np.ndarray, np.ndarray, dict | None] | None:
     if not path.exists():
         return None
     try:
         with np.load(path) as data:
-            if json.loads(str(data["config"])) != expected:
+            if SolverConfig.from_dict(json.loads(str(data["config"]))) != expected:
                 raise RestartFileError(f"{path}: stored config does not match the requested precursor")
             wake = ({"blobs": data["wake_blobs"].copy(), "blend": data["wake_blend"].copy()}
                     if "wake_blobs" in data else None)
@@ -80,7 +80,7 @@ def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None =
     pre = precursor_config(cfg)
     folder = Path(cache) if cache is not None else cache_dir() / "precursor"
     path = folder / f"steady_{_precursor_key(pre)}.npz"
-    state = _load_state(path, pre.to_dict())
+    state = _load_state(path, pre)
     if state is None:
         solver = Solver(pre)
         _march(solver, pre.t_final, progress, "precursor (steady α₀)")
@@ -89,7 +89,7 @@ def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None =
     if dt is not None:
         relax = pre.replace(dt=dt, t_final=RELAX_TIME)
         path = folder / f"steady_{_precursor_key(relax)}.npz"
-        relaxed = _load_state(path, relax.to_dict())
+        relaxed = _load_state(path, relax)
         if relaxed is None:
             solver = Solver(relax)
             solver.set_state(*state)

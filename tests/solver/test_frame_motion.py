@@ -11,7 +11,8 @@ import pytest
 from solver_fmu.config import BodyConfig, MotionConfig, SolverConfig
 from solver_fmu.solver import Solver
 
-COARSE = dict(dx=0.04, domain=(-1.0, 2.5, -1.2, 1.2), crop=(-0.5, 2.0, -0.6, 0.6), start="rest")
+COARSE = dict(dx=0.04, domain=(-1.0, 2.5, -1.2, 1.2), crop=(-0.5, 2.0, -0.6, 0.6), start="rest",
+              store_interval=None)
 
 
 def _run(cfg: SolverConfig, t_end: float) -> Solver:
@@ -79,6 +80,7 @@ def spin_error(dx: float, t_end: float = 6.0) -> tuple[float, Solver]:
         # counter-clockwise spin Ω: α = −Ω t (nose-up angles turn clockwise)
         motion=MotionConfig(kind="table", table_t=(0.0, 20.0), table_alpha=(0.0, -omega_spin * 20.0),
                             pivot=(0.0, 0.0), alpha_rate_bound=omega_spin),
+        store_interval=None,
     )
     s = _run(cfg, t_end)
     g = s.grid
@@ -147,7 +149,7 @@ def force_jitter(dx: float, delta: str) -> tuple[float, float]:
     spurious force oscillation of points crossing grid lines."""
     cfg = SolverConfig(dx=dx, start="rest", body=BodyConfig(delta=delta),
                        motion=MotionConfig(K=1.25, t_ramp=0.1, delta_alpha=1.0),
-                       domain=(-1.0, 2.5, -1.5, 1.2), crop=(-0.5, 2.0, -0.6, 0.6))
+                       domain=(-1.0, 2.5, -1.5, 1.2), crop=(-0.5, 2.0, -0.6, 0.6), store_interval=None)
     s = _run(cfg, 0.25)
     t, cl = [], []
     while s.t < 0.45:

@@ -90,7 +90,7 @@ def test_box_poisson_equals_the_full_solve_on_its_box():
 
 def test_surface_pressure_from_the_body_box_equals_the_full_pressure_field():
     cfg = SolverConfig(dx=0.04, start="rest", motion=MotionConfig(K=1.0, t_ramp=0.0),
-                       gust=GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, t0=0.05))
+                       gust=GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, t0=0.05), store_interval=None)
     s = Solver(cfg)
     s.advance(0.12)
     near = s.surface_pressure()
@@ -142,7 +142,7 @@ def test_dense_schur_complement_is_symmetric_positive_definite_and_matches_apply
 def test_step_carries_the_streamfunction_of_its_vorticity():
     """ψ after a step is assembled from compact corrections; it must be ψ(ω) itself."""
     cfg = SolverConfig(dx=0.04, start="rest", motion=MotionConfig(K=1.0, t_ramp=0.0),
-                       gust=GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, t0=0.05))
+                       gust=GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, t0=0.05), store_interval=None)
     s = Solver(cfg)
     s.advance(0.1)
     ref = s.poisson.solve(s.omega)
@@ -204,8 +204,8 @@ def test_compiled_heat_step_equals_two_correlate1d_passes(a, shape):
 
 
 def test_solver_heat_uses_the_compiled_loop_where_the_kernel_fits_and_correlate1d_beyond():
-    gusty = Solver(SolverConfig(dx=0.04, gust=GustConfig()))  # the gust's short Δt: narrow kernels
-    fixed = Solver(SolverConfig(dx=0.04, motion=MotionConfig(kind="fixed")))  # Δt 10× longer
+    gusty = Solver(SolverConfig(dx=0.04, gust=GustConfig(), store_interval=None))  # the gust's short Δt: narrow kernels
+    fixed = Solver(SolverConfig(dx=0.04, motion=MotionConfig(kind="fixed"), store_interval=None))  # Δt 10× longer
     assert all(t is not None for t in gusty._heat_taps.values())
     assert fixed._heat_taps[2] is None and len(fixed._kernels1d[2]) // 2 > kernels.HEAT_REACH
     for s in (gusty, fixed):
@@ -240,7 +240,7 @@ def test_pressure_source_equals_the_divergence_of_lamb_vector_forcing_and_gust()
     """The compiled Lamb-vector divergence plus the patch forcing's and the gust's parts against
     Grid.divergence of the face sum −ω×u + f_IB + F_gust, during the gust and the pitch."""
     cfg = SolverConfig(dx=0.04, motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.1),
-                       gust=GustConfig(Dy=0.5, t0=0.3))
+                       gust=GustConfig(Dy=0.5, t0=0.3), store_interval=None)
     s = Solver(cfg)
     s.advance(0.3)
     g = s.grid

@@ -76,7 +76,7 @@ def test_cylinder_re40_steady_drag_and_recirculation_length():
     cfg = SolverConfig(body=BodyConfig(kind="circle", size=1.0), reynolds=40.0,
                        motion=MotionConfig(kind="fixed", pivot=(0.0, 0.0)),
                        domain=(-2.0, 16.0, -4.0, 4.0), dx=0.04, start="rest", t_final=40.0,
-                       wake=None)  # the rule the domain numbers above were measured with
+                       wake=None, store_interval=None)  # the rule the domain numbers above were measured with
     s = Solver(cfg)
     s.advance(40.0)
     cl, cd = s.coefficients()
@@ -263,7 +263,7 @@ def test_fig4_gust_passage_surface_traction_matches_forcing():
 
 @pytest.fixture(scope="module")
 def ramp_only():
-    return simulate(SolverConfig(motion=MotionConfig(kind="ramp", K=0.125), store_every=1))
+    return simulate(SolverConfig(motion=MotionConfig(kind="ramp", K=0.125), store_every=1, store_interval=None))
 
 
 def test_ramp_onset_added_mass_jump_and_linear_lift_rise(ramp_only):

@@ -34,7 +34,7 @@ def test_gust_speed_bound_is_linear_for_weak_gusts_and_jet_limited_for_strong_on
     """A weak gust is in the linear (Stokes) regime: the bound is proportional to |D| and equals
     the linear impulse bound |D|/(2πσ_xσ_y). A strong, narrow one is jet-limited: the bound
     grows as |D|^{1/2} and lies far below the linear bound."""
-    base = SolverConfig()
+    base = SolverConfig(store_interval=None)  # the constant rule
     weak = base.replace(gust=GustConfig(Dx=0.02, Dy=0.0, sigma_x=0.2, sigma_y=0.2))
     strong = base.replace(gust=GustConfig(Dy=2.0, sigma_x=0.05, sigma_y=0.05))
 
@@ -75,7 +75,8 @@ def test_default_time_step_is_converged_for_a_fast_ramp_with_a_strong_gust():
     under 1 % of the largest |Cp| (K = 1 ramp + D_y = −2 gust, Δt = 0.00143 vs 0.000714, with the
     weighted, extrapolated force: C_L 0.20 %, C_D 0.24 %, Cp 0.20 %; docs/timestep.md)."""
     cfg = SolverConfig(motion=MotionConfig(kind="ramp", K=1.0, t_ramp=0.2),
-                       gust=GustConfig(Dy=-2.0, sigma_x=0.1, sigma_y=0.1, y0=0.1, t0=0.4), t_final=0.9)
+                       gust=GustConfig(Dy=-2.0, sigma_x=0.1, sigma_y=0.1, y0=0.1, t0=0.4), t_final=0.9,
+                       store_interval=None)
     dt = 0.05 / math.ceil(0.05 / time_step(cfg))  # the default rule, rounded down to divide the sampling
     runs = []
     for step in (dt, dt / 2):

@@ -145,7 +145,9 @@ def test_state_round_trip_and_errors():
     assert DOMAIN_PRESETS["paper"].wake is None and DOMAIN_PRESETS["buffer"].wake == WakeConfig()
     assert SolverConfig().wake == DEFAULT_WAKE  # the buffer is the default; the paper's rule is the preset "paper"
     paper = SolverConfig(**DOMAIN_PRESETS["paper"].fields())
-    assert "wake" not in paper.to_dict() and SolverConfig.from_dict(paper.to_dict()) == paper
+    assert paper.to_dict()["wake"] is None and SolverConfig.from_dict(paper.to_dict()) == paper
+    old = {k: v for k, v in paper.to_dict().items() if k not in ("config_version", "wake")}
+    assert SolverConfig.from_dict(old) == paper  # a dict written before versions and the buffer
     assert SolverConfig.from_dict(SolverConfig().to_dict()) == SolverConfig()
 
 

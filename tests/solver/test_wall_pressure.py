@@ -9,7 +9,8 @@ from solver_fmu.config import MotionConfig, SolverConfig
 from solver_fmu.solver import Solver
 
 # y = 0 is a node row of this grid (−0.8 + 20 · 0.04), so the grid is its own mirror image
-SYMMETRIC = dict(dx=0.04, domain=(-1.2, 2.4, -0.8, 0.8), crop=(-1.0, 2.2, -0.7, 0.7), start="rest")
+SYMMETRIC = dict(dx=0.04, domain=(-1.2, 2.4, -0.8, 0.8), crop=(-1.0, 2.2, -0.7, 0.7), start="rest",
+                 store_interval=None)
 
 
 def test_sensor_layout_is_mirror_symmetric():

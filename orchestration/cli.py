@@ -153,18 +153,11 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="latentgust", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
-    try:  # the dataset stage registers itself when present
-        from training.dataset.cli import add_subparser as add_dataset
-    except ImportError:
-        add_dataset = None
-    if add_dataset is not None:
-        add_dataset(sub)
-    try:  # the training stage likewise
-        from training.train.cli import add_subparser as add_train
-    except ImportError:
-        add_train = None
-    if add_train is not None:
-        add_train(sub)
+    from training.dataset.cli import add_subparser as add_dataset  # the dataset stage
+    from training.train.cli import add_subparser as add_train  # the training stage
+
+    add_dataset(sub)
+    add_train(sub)
     from .cosim_cli import add_subparser as add_cosim  # the co-simulation stage
 
     add_cosim(sub)

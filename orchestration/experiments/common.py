@@ -2,25 +2,23 @@
 writer (figures, ``numbers.json``, ``summary.md`` in ``DIR/<experiment>/``) and named errors.
 
 A *piece* is one unit of work an experiment caches: a co-simulation, a solver run, an offline
-analysis. :meth:`Cache.piece` returns the stored value when a file for the piece exists and was
-computed from the same inputs (its *key*: the model card's digest, the case, the settings that
-change the result, :data:`CACHE_VERSION`); else it computes the value and writes it atomically
-(temporary name, then rename), so an interrupted experiment resumes at the piece it was in and
-a finished piece is never recomputed.
+analysis. :meth:`.cache.Cache.piece` returns the stored value when a file for the piece exists and
+was computed from the same inputs (:func:`key_of`: the model card's digest, the case, the settings
+that change the result) and the same source of the modules that compute it; else it computes the
+value and writes it atomically as NPZ/JSON (temporary name, then rename), so an interrupted
+experiment resumes at the piece it was in and a finished piece is never recomputed.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import pickle
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
 from solver_fmu.files import atomic_path, write_json_atomic
 
-#: bump to invalidate every cached piece (a change in what a piece computes)
-CACHE_VERSION = 1
+from .cache import Cache
 
 
 class ExperimentError(Exception):
@@ -97,39 +95,10 @@ def _jsonable(obj):
 
 
 def key_of(**parts) -> str:
-    """A digest of the inputs a piece depends on (plus :data:`CACHE_VERSION`)."""
-    text = json.dumps(_jsonable({"version": CACHE_VERSION, **parts}), sort_keys=True, default=str)
+    """A digest of the inputs a piece depends on (the code that computes it is keyed by
+    :meth:`.cache.Cache.piece`)."""
+    text = json.dumps(_jsonable(parts), sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
-
-
-@dataclass
-class Cache:
-    """The pieces of one experiment under ``root`` (``DIR/<experiment>/cache/<piece>.pkl``)."""
-
-    root: Path
-    hits: list[str] = field(default_factory=list)
-    computed: list[str] = field(default_factory=list)
-
-    def path(self, name: str) -> Path:
-        return Path(self.root) / f"{name}.pkl"
-
-    def piece(self, name: str, key: str, compute):
-        p = self.path(name)
-        if p.is_file():
-            try:
-                with open(p, "rb") as f:
-                    stored = pickle.load(f)
-                if stored.get("key") == key:
-                    self.hits.append(name)
-                    return stored["value"]
-            except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError):
-                pass  # unreadable or from older code: recompute
-        value = compute()
-        with atomic_path(p) as tmp:
-            with open(tmp, "wb") as f:
-                pickle.dump({"key": key, "value": value}, f, protocol=pickle.HIGHEST_PROTOCOL)
-        self.computed.append(name)
-        return value
 
 
 @dataclass

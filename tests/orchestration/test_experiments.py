@@ -113,7 +113,7 @@ def test_interrupted_run_resumes_at_its_piece(first_run, fmus, model_path, tmp_p
     with pytest.raises(KeyboardInterrupt):
         noise.run(settings, Output(tmp_path / "noise"), progress=lambda s: None)
     cache = tmp_path / "noise" / "cache"
-    assert sorted(p.name for p in cache.iterdir()) == ["replay_0.0001.pkl", "scf_0.0001.pkl"]  # nothing half-written
+    assert sorted(p.name for p in cache.iterdir()) == ["replay_0.0001.npz", "scf_0.0001.npz"]  # nothing half-written
     monkeypatch.setattr(noise, "replayed", real)
     o = Output(tmp_path / "noise")
     noise.run(settings, o, progress=lambda s: None)

@@ -106,7 +106,8 @@ def test_cylinder_strouhal_and_mean_drag(shedding):
     assert cd_mean == pytest.approx(1.34, abs=0.03)
 
 
-@pytest.mark.xfail(reason="small-domain artifact: saturated C_L amplitude 0.380 (t = 60…80, Δx = 0.02, vorticity "
+@pytest.mark.xfail(raises=AssertionError,
+                   reason="small-domain artifact: saturated C_L amplitude 0.380 (t = 60…80, Δx = 0.02, vorticity "
                           "domain (−2, 12) × (−2, 2); Roma kernel 0.379) against 0.33 ± 0.02; the same grid in "
                           "(−2, 30) × (−6, 6) gives 0.347 (test_free_space_cylinder_*)")
 def test_cylinder_lift_amplitude(shedding):
@@ -131,7 +132,8 @@ def test_free_space_cylinder_strouhal(free_space_shedding):
     assert free_space_shedding["strouhal"] == pytest.approx(0.165, abs=0.004)
 
 
-@pytest.mark.xfail(reason="goal missed by 0.0015: with the step's weighted force (docs/timestep.md) the "
+@pytest.mark.xfail(raises=AssertionError,
+                   reason="goal missed by 0.0015: with the step's weighted force (docs/timestep.md) the "
                           "saturated C_L amplitude over t = 10…20 of the fine run is 0.3515 against 0.33 ± 0.02 "
                           "(mean C_D 1.352); the last-stage force, ≈ 3 % low at a = 0.5, read 0.347 (C_D 1.320), "
                           "and until 2026-12-15 the window was t = 0…10 (a record ending at 19.99 lost the last one)")
@@ -166,7 +168,8 @@ def test_cylinder_traction_window_covers_shedding_cycles(cylinder, shedding):
     assert np.diff(t).max() * st < 1 / 40  # ≥ 40 samples per period
 
 
-@pytest.mark.xfail(reason="goal missed: during shedding the traction-based C_L differs from the forcing-based one by "
+@pytest.mark.xfail(raises=AssertionError,
+                   reason="goal missed: during shedding the traction-based C_L differs from the forcing-based one by "
                           "3–10 % of the C_L amplitude over a shedding cycle (Roma kernel: ~0.014 at t = 12 to ~0.04 "
                           "at t = 45; at t = 80 only 0.009 with the smoothed kernel, which is why a check at one "
                           "instant passed); at Δx = 0.04 the gap is 12 % of C_L, in phase with it. "
@@ -224,7 +227,7 @@ def traction_gaps(s: Solver, times) -> tuple[np.ndarray, np.ndarray]:
     return np.array(out).T
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(raises=AssertionError, strict=True, reason=(
     "goal missed (docs/wall-pressure.md): over the window t ∈ [0.2, 1.5] (every 0.05) at Δx = 0.02 the "
     "surface pressure + shear misses the forcing force by up to 21.1 % (t = 0.45, the gust's passage; "
     "mean 8.2 %; 14.0 / 2.9 / 5.9 % at t = 0.6 / 0.9 / 1.2). A large part is already there in the steady "
@@ -245,7 +248,7 @@ def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
     assert err.max() < 0.03
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(raises=AssertionError, strict=True, reason=(
     "goal missed (docs/wall-pressure.md): over the Fig. 4 gust passage t ∈ [0.8, 1.6] at Δx = 0.02 the "
     "surface pressure + shear misses the forcing force by up to 21.4 % (t = 1.57, the force back to the drag; "
     "mean 8.7 %; sampled every 0.024 at Δt = 0.0012: up to 31.5 % at t = 1.16, where the lift changes sign); the "

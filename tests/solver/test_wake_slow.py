@@ -47,7 +47,7 @@ def test_buffer_preset_loads_follow_the_reference_domain(case):
 @pytest.mark.slow
 @pytest.mark.parametrize("case", [
     "pitch",
-    pytest.param("fig4", marks=pytest.mark.xfail(strict=True, reason=(
+    pytest.param("fig4", marks=pytest.mark.xfail(raises=AssertionError, strict=True, reason=(
         "measured: sensor 1 (next to the trailing edge, upper side) 1.83 %, sensor 2 1.19 %: the gust's "
         "vortex crosses the lateral transfer band at t = 1.7–1.95 (Cp₁ off by up to 0.16 there); "
         "docs/wake.md"))),

@@ -82,7 +82,7 @@ MISSED = {
 }
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(raises=AssertionError, strict=True, reason=(
     f"goal missed: no first-order convergence of every sensor — {MISSED[c]}. The leading edge (radius 0.016) "
     "and the trailing edge are below the grid scale up to Δx = 0.01, and the probes at 2Δx and 3Δx move "
     "relative to the grid lines as Δx halves; averaging Cp along the arc over ±0.02…0.08 or ±1…2Δx does "

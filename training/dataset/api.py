@@ -82,10 +82,8 @@ def build_plan(preset: str | Preset, *, n_cases: int | None = None,
 def precompute_steady_states(jobs: list[Job]) -> None:
     """Compute the solver's cached steady precursor once per distinct α₀/grid, here, before the
     workers start (otherwise every worker would compute the same one at the same time)."""
-    try:
-        from solver_fmu.run import precursor_config, steady_state
-    except ImportError:
-        return
+    from solver_fmu.run import precursor_config, steady_state
+
     seen = set()
     for j in jobs:
         if j.config.start != "steady":

@@ -120,11 +120,9 @@ def train(data: str | os.PathLike, config: str | TrainConfig, out: str | os.Path
                          xi_eq=xi_eq_np)
     save_model(out, model, card)
     shutil.copy(work / "log.jsonl", out / "log.jsonl")
-    try:
-        from .report import plot_curves
-        plot_curves(card, out / "training_curves.png")
-    except ImportError:
-        pass
+    from .report import plot_curves  # matplotlib is a dependency: a failure here is a bug, not an option
+
+    plot_curves(card, out / "training_curves.png")
     return out
 
 

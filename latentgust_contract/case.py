@@ -104,8 +104,10 @@ class _Case:
                                                    self.slices in (0, ())):
             raise CaseError("pressure", self.pressure, "True, or False with PIV or slices (something must be "
                             "observed)")
-        if self.order not in ("gauss-seidel", "jacobi"):
-            raise CaseError("order", self.order, "'gauss-seidel' or 'jacobi'")
+        if self.order not in ("gauss-seidel", "jacobi", "jacobi-chain"):
+            raise CaseError("order", self.order, "'gauss-seidel', 'jacobi' or 'jacobi-chain'")
+        if self.order == "jacobi-chain" and self.slices not in (0, ()):
+            raise CaseError("order", self.order, "pressure only (the chain is solver → sensor → estimator)")
         if not (isinstance(self.field_every, int) and not isinstance(self.field_every, bool) and self.field_every >= 1):
             raise CaseError("field_every", self.field_every, "an integer ≥ 1")
         d = self.dropout

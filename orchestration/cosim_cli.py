@@ -26,7 +26,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--t0", type=float, default=0.5)
     p.add_argument("--t-final", type=float, default=6.0, help="duration (c/U∞; default 6: the paper's 250 snapshots)")
     p.add_argument("--dropout", type=float, default=0.0)
-    p.add_argument("--order", choices=["gauss-seidel", "jacobi"], default="gauss-seidel")
+    p.add_argument("--order", choices=["gauss-seidel", "jacobi", "jacobi-chain"], default="gauss-seidel")
     p.add_argument("--slices", choices=["none", "1", "3"], default="none",
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")

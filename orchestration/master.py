@@ -34,9 +34,10 @@ from latentgust_contract.case import CosimCase
 from latentgust_contract.signals import CP, CP_EST, EST, HEALTH, LOADS, N_SENSORS, case_parameters, names
 from latentgust_contract.signals import SOLVER as _SOLVER
 
-from .errors import ModelCardMismatchError, ModelNotFoundError
+from .errors import CosimError, ModelCardMismatchError, ModelNotFoundError
 from .fmi import FMU
-from .sensors import PivSensor, SensorChain
+from .sensor_fmu.unit import SensorUnit
+from .sensors import Observation, PivSensor, SensorChain
 from .slices import check_slices, estimator_parameter, resolve, solver_slice_x, variable_names
 
 __all__ = ["CP", "CP_EST", "EST", "HEALTH", "LOADS", "N_SENSORS", "CosimCase", "CosimResult", "PivSensor", "errors",
@@ -129,16 +130,26 @@ def estimator_parameters(case: CosimCase, model_path, files: dict, slice_xs) -> 
 
 def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCase,
         model_path: str | Path | None = None, recorder: Recorder | None = None, workdir: str | Path | None = None,
-        progress=None, *, slices=None) -> CosimResult:
+        progress=None, *, slices=None, sensor_fmu: str | Path | None = None,
+        chain_start: str = "zeros") -> CosimResult:
     """Co-simulate ``case``; ``model_path`` None uses the model bundled in the estimator FMU.
     ``solver_fmu`` is the solver FMU's path, or a plant object with the same interface (the
     replay plant, :class:`orchestration.replay.ReplayPlant`). ``recorder`` (optional) gets
     ``begin(meta)``, ``step(...)`` and ``end()`` calls. ``slices`` (not None) replaces
-    ``case.slices``: 'none', 1, 3 or a tuple of slice x (see :class:`CosimCase`)."""
+    ``case.slices``: 'none', 1, 3 or a tuple of slice x (see :class:`CosimCase`).
+
+    The Cp readings come from the sensor FMU ``sensor_fmu`` (None: ``LatentGustSensor.fmu`` beside
+    the solver FMU; ``"python"``: the Python :class:`~orchestration.sensors.SensorModel`, which a
+    plant object such as the replay always uses). ``chain_start`` (``order="jacobi-chain"`` only):
+    what the first step's connected inputs are — 'zeros' (fmpy.ssp) or 'initial' (the units'
+    initial outputs, as libcosim passes them)."""
     import tempfile
 
     if slices is not None:
         case = replace(case, slices=slices)
+    if chain_start not in ("zeros", "initial"):
+        raise CosimError(f"chain_start = {chain_start!r}: expected 'zeros' or 'initial'")
+    sensor_path = _sensor_path(sensor_fmu, solver_fmu)
     if model_path is not None and not (Path(model_path) / "card.json").is_file():
         raise ModelNotFoundError(f"model artifact {model_path} not found (a folder with card.json and "
                                  "weights.safetensors)")
@@ -151,7 +162,7 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
              "std": str(work / "estimate_vorticity_std.npy") if case.field_std else ""}
     timings = {"start": time.perf_counter()}
     est = FMU(estimator_fmu, "estimator")
-    solver = None
+    solver = unit = None
     ok = False
     try:
         est.initialize(estimator_parameters(case, model_path, files, slice_xs))
@@ -163,15 +174,19 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
         timings["solver_ready"] = time.perf_counter()
         check_against_card(solver, card)
         link = _Link(solver, est, card, slice_xs, check_slices(solver, est))
-        sensors = SensorChain.build(case, card, len(slice_xs), files["piv"])
+        if sensor_path is not None:  # the pressure sensors as the native unit (orchestration/sensor_fmu/)
+            unit = SensorUnit(sensor_path, case, card, h)
+        sensors = SensorChain.build(case, card, len(slice_xs), files["piv"], pressure=unit)
         rec = _Record(case, card, digest, h, link, files, recorder)
         if recorder is not None:
             recorder.begin({"case": case.to_dict(), "card_digest": digest, "card": card.to_dict(), "dt": h,
                             "slice_x": list(slice_xs), "piv": case.piv})
         n_steps = int(round(case.t_final / h))
-        _loop(link, sensors, rec, case, h, n_steps, files, progress, timings)
+        _loop(link, sensors, rec, case, h, n_steps, files, progress, timings, chain_start)
         ok = True
     finally:
+        if unit is not None:
+            unit.close()
         if solver is not None:
             solver.close()
         est.close()
@@ -185,20 +200,40 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
                        "per_step_ms": 1e3 * loop_s / max(n_steps, 1)})
 
 
-def _loop(link, sensors, rec, case, h, n_steps, files, progress, timings) -> None:
+def _sensor_path(sensor_fmu, plant) -> Path | None:
+    """The sensor FMU to read the Cp through, or None for the Python sensor model."""
+    if sensor_fmu == "python" or (sensor_fmu is None and not isinstance(plant, str | Path)):
+        return None
+    path = Path(sensor_fmu) if sensor_fmu is not None else Path(plant).with_name("LatentGustSensor.fmu")
+    if not path.is_file():
+        raise CosimError(f"sensor FMU {path} not found: build it with `make fmus` (python -m orchestration.fmubuild), "
+                         "or pass sensor_fmu='python' for the master's Python sensor model")
+    return path
+
+
+def _loop(link, sensors, rec, case, h, n_steps, files, progress, timings, chain_start="zeros") -> None:
     """Per communication point: set inputs → doStep → get outputs → record."""
-    gauss_seidel = case.order == "gauss-seidel"
+    gauss_seidel, chain = case.order == "gauss-seidel", case.order == "jacobi-chain"
     rec.sample(0, sensors.initial(link))
     # Jacobi: every unit steps from the values of the previous point (the solver's initial
     # outputs for the first step, as libcosim transfers them after initialisation)
-    previous = None if gauss_seidel else sensors.read(link, files["crop"], with_piv=False)
+    previous = None if gauss_seidel or chain else sensors.read(link, files["crop"], with_piv=False)
+    if chain:  # solver → sensor → estimator, each link one step late: (truth, reading) of the previous point
+        cp0 = np.zeros(N_SENSORS) if chain_start == "zeros" else link.solver.real(CP)
+        chained = (cp0, np.zeros(N_SENSORS) if chain_start == "zeros" else np.full(N_SENSORS, np.nan))
     timings["loop"] = time.perf_counter()
     for k in range(1, n_steps + 1):
         t = (k - 1) * h
-        if not gauss_seidel:
+        if chain:
+            link.set_estimator_inputs(Observation(chained[1]), pressure=case.pressure)
+        elif not gauss_seidel:
             link.set_estimator_inputs(previous, pressure=True)
         link.solver.do_step(t, h)
-        obs = sensors.read(link, files["crop"])  # after the solver's step; the PIV file before the estimator's
+        if chain:  # the sensor samples the truth it was given before this step
+            obs = Observation(sensors.pressure.read(chained[0], sensors._rng))
+            chained = (link.solver.real(CP), obs.cp)
+        else:
+            obs = sensors.read(link, files["crop"])  # after the solver's step; the PIV file before the estimator's
         if gauss_seidel:
             link.set_estimator_inputs(obs, pressure=case.pressure)
         link.est.do_step(t, h)

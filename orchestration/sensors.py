@@ -103,7 +103,7 @@ class SensorChain:
     """The sensors between the plant and the estimator, built once per run: the pressure sensors,
     the slice sensors (their own generator) and the PIV plane, each with its seeded generator."""
 
-    pressure: SensorModel
+    pressure: SensorModel  # or a SensorUnit (the sensor FMU): the same read(cp, rng)
     slices: SensorModel
     n_slices: int
     piv: PivSensor | None
@@ -115,12 +115,14 @@ class SensorChain:
         self._rng, self._rng_slices = self.pressure.generator(), self.slices.generator()
 
     @classmethod
-    def build(cls, case, card, n_slices: int, piv_file: str) -> SensorChain:
+    def build(cls, case, card, n_slices: int, piv_file: str, pressure=None) -> SensorChain:
         """Noise of the case's variances in the card's normalised units (σ_i = √v · cp_std_i; slices
-        and PIV: √v · vorticity_scale), or none without ``case.sensor_noise``."""
+        and PIV: √v · vorticity_scale), or none without ``case.sensor_noise``. ``pressure`` (not None)
+        reads the Cp instead of the Python model: the sensor FMU (``sensor_fmu.unit.SensorUnit``)."""
         std = np.sqrt(case.noise_variance) * np.asarray(card.cp_std) if case.sensor_noise else 0.0
-        cp = SensorModel(noise_std=tuple(np.broadcast_to(std, (len(card.cp_std),))), bias=case.sensor_bias,
-                         dropout=case.dropout, seed=case.sensor_seed, n_sensors=len(card.cp_std))
+        cp = pressure if pressure is not None else SensorModel(
+            noise_std=tuple(np.broadcast_to(std, (len(card.cp_std),))), bias=case.sensor_bias,
+            dropout=case.dropout, seed=case.sensor_seed, n_sensors=len(card.cp_std))
         sl_std = math.sqrt(case.slice_noise_variance) * card.vorticity_scale if case.sensor_noise else 0.0
         slices = SensorModel(noise_std=sl_std, n_sensors=max(n_slices * card.crop_ny, 1), seed=case.slice_sensor_seed)
         piv = PivSensor(card, case, std=sl_std) if piv_file else None

@@ -40,6 +40,10 @@ class SensorUnit:
             raise
         self._in, self._out = self.fmu.vr(CP_TRUE), self.fmu.vr(CP)
 
+    def generator(self) -> None:
+        """No generator: the unit's draws are its own (Philox counter); ``read`` ignores ``rng``."""
+        return None
+
     def read(self, cp: np.ndarray, rng=None) -> np.ndarray:
         """One reading of the (11,) true Cp: the unit samples it in a doStep of ``h``."""
         self.fmu.call("setReal", self._in, [float(v) for v in cp])

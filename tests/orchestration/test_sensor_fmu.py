@@ -158,3 +158,31 @@ def test_refusals_name_the_call_and_the_value(sensor):
         u.set({"Cp_true[3]": 0.0})
         u.do_step(0.0, 0.024)
         np.testing.assert_array_equal(u.real(CP), first)
+
+
+def test_the_master_reads_the_cp_through_the_sensor_fmu(fmus, model_path, tmp_path):
+    """By default the master's Cp readings are the sensor FMU's: the NumPy draw of the truth the
+    solver FMU gave at each step; ``sensor_fmu='python'`` is the Python model; a missing unit is a
+    named error before any FMU loads."""
+    import dataclasses
+    import shutil
+
+    from orchestration.errors import CosimError
+    from orchestration.master import CosimCase, run
+
+    h = 0.023999999999999997
+    case = CosimCase(t_final=3 * h, start="rest", substeps=4, ensemble_size=20, dropout=0.3, sensor_bias=0.01,
+                     noise_variance=1e-3, sensor_seed=5)
+    res = run(fmus["solver"], fmus["estimator"], case, model_path=model_path)
+    want = readings(res.truth["Cp"][1:], res.card.cp_std, 1e-3, 0.01, 0.3, seed=5)
+    np.testing.assert_allclose(res.readings[1:], want, rtol=1e-14, atol=1e-15)
+    assert np.isnan(res.readings[0]).all()
+    py = run(fmus["solver"], fmus["estimator"], case, model_path=model_path, sensor_fmu="python")
+    model = SensorModel(noise_std=tuple(math.sqrt(1e-3) * np.asarray(res.card.cp_std)), bias=0.01, dropout=0.3, seed=5)
+    rng = model.generator()
+    np.testing.assert_array_equal(py.readings[1:], np.array([model.read(cp, rng) for cp in py.truth["Cp"][1:]]))
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    shutil.copy(fmus["solver"], lone)
+    with pytest.raises(CosimError, match="LatentGustSensor.fmu not found"):
+        run(lone / fmus["solver"].name, fmus["estimator"], dataclasses.replace(case), model_path=model_path)

@@ -37,6 +37,10 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
 UNITS = {"1": {}, "rad": {"rad": "1"}, "rad/s": {"rad": "1", "s": "-1"}}
 
 
+class SSPError(ValueError):
+    """The case cannot be written as the SSP package (the message says why)."""
+
+
 def connections() -> list[tuple[str, str, str, str]]:
     cp = [f"Cp[{i}]" for i in range(1, N + 1)]
     return ([("solver", c, "sensor", f"Cp_true[{i}]") for i, c in enumerate(cp, 1)]
@@ -56,8 +60,18 @@ def parameter_set(case, card: dict, h: float, fmus: dict[str, Path]) -> dict[str
               "estimator": estimator_parameters(case, None, {"estimate": "", "std": "", "piv": ""}, ())}
     out = {}
     for unit, params in values.items():
-        types = {v.name: v.type for v in read_model_description(str(fmus[unit])).modelVariables}
-        out[unit] = {k: v for k, v in params.items() if types.get(k) in ("Real", "Integer", "Boolean")}
+        md = {v.name: v for v in read_model_description(str(fmus[unit])).modelVariables}
+        out[unit] = {}
+        for k, v in params.items():
+            typ = md[k].type if k in md else None
+            if typ == "Boolean" and not v:
+                # fmpy.ssp sets a Boolean to `value != 0.0` on the XML text: "false" becomes true
+                if str(md[k].start).lower() in ("true", "1"):
+                    raise SSPError(f"{unit}.{k} = false differs from the FMU's start (true), and fmpy.ssp sets "
+                                   "every Boolean parameter true: this case cannot be written as an SSP for it")
+                continue  # false = the start value: left out
+            if typ in ("Real", "Integer", "Boolean"):
+                out[unit][k] = v
     return out
 
 
@@ -138,7 +152,7 @@ def build_ssp(out: Path, fmus: dict[str, Path], case) -> Path:
 
     with zipfile.ZipFile(fmus["estimator"]) as z:
         if "resources/model/card.json" not in z.namelist():
-            raise ValueError(f"{fmus['estimator']}: the SSP needs an estimator FMU that bundles its model "
+            raise SSPError(f"{fmus['estimator']}: the SSP needs an estimator FMU that bundles its model "
                              "(fmpy.ssp cannot set the String model_path); build it with --model")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

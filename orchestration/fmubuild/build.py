@@ -186,6 +186,7 @@ def build_all(out_dir: Path, model: Path | None) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     from orchestration.sensor_fmu.build import SensorBuildError, build_sensor_fmu
+    from orchestration.ssp import SSPError
 
     ap = argparse.ArgumentParser(prog="python -m orchestration.fmubuild", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "build")
@@ -208,7 +209,12 @@ def main(argv: list[str] | None = None) -> int:
 
         for d in build_cross_check(args.out / "cross-check", built):
             print(f"cross-check folder {d}")
-    except (BuildError, SensorBuildError) as err:
+        if args.model is not None and {"solver", "estimator", "sensor"} <= set(built):  # the loop in one file
+            from orchestration.master import CosimCase
+            from orchestration.ssp import build_ssp
+
+            print(f"built {build_ssp(args.out / 'LatentGust.ssp', built, CosimCase())} (the Fig. 5 case)")
+    except (BuildError, SensorBuildError, SSPError) as err:
         print(f"fmubuild: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -49,6 +49,15 @@ def test_the_archive_holds_the_loop_with_units_and_a_typed_parameter_set(ssp):
                 "resources/LatentGustEstimator.fmu"} <= set(z.namelist())
 
 
+def test_a_false_boolean_against_a_true_start_is_refused(ssp):
+    """fmpy.ssp reads every Boolean parameter as true; a case that needs one false is an SSPError."""
+    from orchestration.ssp import SSPError, build_ssp
+
+    _, units = ssp
+    with pytest.raises(SSPError, match="model_error = false"):
+        build_ssp(Path(units["solver"]).with_name("never.ssp"), units, replace(CASE, model_error=False))
+
+
 def _chain(units, start: str) -> dict[str, np.ndarray]:
     res = run(units["solver"], units["estimator"], replace(CASE, order="jacobi-chain"), sensor_fmu=units["sensor"],
               chain_start=start)

@@ -256,7 +256,7 @@ ESTIMATOR: tuple[Signal, ...] = (
        "card's crop nodes, NaN where not measured: body, shadow) the master writes before every doStep; the field "
        "is assimilated besides the pressure; empty: no PIV (not with slices)", ""),
     Signal("Cp", "Real", INPUT, CONTINUOUS, "1", "measured pressure coefficient at sensor {i} (paper numbering); "
-           "NaN: missing in this cycle", 0.0, dims=(N_SENSORS,)),
+           "NaN: missing in this cycle (the start: an unconnected input is missing)", math.nan, dims=(N_SENSORS,)),
     Signal("omega_slice", "Real", INPUT, CONTINUOUS, "U_inf/c", "measured vorticity on slice {j} (x = slice_x[{j}]) "
            "at crop row {i} (y = crop y_min + ({i} - 1) dx); NaN: missing; ignored beyond n_slices or crop_ny",
            math.nan, dims=(N_SLICES, N_SLICE_ROWS)),

@@ -64,6 +64,11 @@ def parameter_set(case, card: dict, h: float, fmus: dict[str, Path]) -> dict[str
         out[unit] = {}
         for k, v in params.items():
             typ = md[k].type if k in md else None
+            if typ == "String":  # not settable in fmpy.ssp: the FMU's own start must already be the case's
+                if not _same_text(k, v, md[k].start):
+                    raise SSPError(f"{unit}.{k} = {v!r} differs from the FMU's start {md[k].start!r}, and fmpy.ssp "
+                                   "cannot set Strings: this case cannot be written as an SSP")
+                continue
             if typ == "Boolean" and not v:
                 # fmpy.ssp sets a Boolean to `value != 0.0` on the XML text: "false" becomes true
                 if str(md[k].start).lower() in ("true", "1"):
@@ -73,6 +78,14 @@ def parameter_set(case, card: dict, h: float, fmus: dict[str, Path]) -> dict[str
             if typ in ("Real", "Integer", "Boolean"):
                 out[unit][k] = v
     return out
+
+
+def _same_text(name: str, value, start) -> bool:
+    if name == "wake":  # a WakeConfig as text: 'buffer' or its fields as JSON
+        from solver_fmu.config import wake_fields
+
+        return wake_fields(str(value)) == wake_fields(str(start))
+    return str(value) == str(start if start is not None else "")
 
 
 def _type_element(parent, typ: str, value=None, unit: str | None = None, ns: str = "ssc"):

@@ -37,14 +37,17 @@ class LatentGustEstimator(ContractSlave):
     package = "estimator_fmu"
 
     def setup(self) -> None:
-        self._est = None
+        self._est, self._t0, self._t = None, 0.0, 0.0
         v = {f"{q}_{s}": 0.0 for q in QUANTITIES for s in ("mean", "std")}
-        v.update(Cp=np.zeros(N_SENSORS), omega_slice=np.full((N_SLICES, N_SLICE_ROWS), np.nan),
+        v.update(Cp=np.full(N_SENSORS, np.nan), omega_slice=np.full((N_SLICES, N_SLICE_ROWS), np.nan),
                  Cp_mean=np.zeros(N_SENSORS), Cp_std=np.zeros(N_SENSORS), xi_mean=np.zeros(N_LATENT_MAX),
                  xi_std=np.zeros(N_LATENT_MAX), innovation_rms=0.0, spread=0.0, n_assimilated=0, cycle=0,
                  latent_dim=0, model_dt=0.0, card_digest="", card_summary="", n_slices=0,
                  slice_x=np.full(N_SLICES, np.nan), slice_node_x=np.full(N_SLICES, np.nan))
         self.values = v
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time or 0.0)  # the clock doStep's communication point is checked against
 
     def model_folder(self) -> Path:
         p = self.p["model_path"]
@@ -94,14 +97,18 @@ class LatentGustEstimator(ContractSlave):
         self.values.update(latent_dim=model.n, model_dt=float(model.forecast.dt), card_digest=card_digest(folder),
                            card_summary=CardSummary.from_card(model.card).to_json(), n_slices=k, slice_x=sx,
                            slice_node_x=nx)
+        self._t = self._t0
         self._publish()
         self._write_vorticity()  # the prior's field at t0, as the solver writes its initial crop
 
     def step(self, current_time: float, step_size: float) -> None:
         dt = self.values["model_dt"]
-        if abs(step_size - dt) > 1e-9 * dt:
+        m = round(step_size / dt)  # a doStep of m·model_dt is m cycles, the inputs assimilated in the last
+        if m < 1 or abs(step_size - m * dt) > 1e-9 * step_size:
             raise Refused(f"communication step {step_size!r} differs from the model's forecast step "
-                          f"model_dt = {dt!r} (one doStep is one filter cycle)")
+                          f"model_dt = {dt!r} times a whole number (one filter cycle per model_dt)")
+        if abs(current_time - self._t) > 1e-9 * max(1.0, abs(self._t)):
+            raise Refused(f"fmi2DoStep at t = {current_time!r}, but the estimator is at t = {self._t!r}")
         cp = self.values["Cp"]
         if np.isinf(cp).any():
             j = int(np.flatnonzero(np.isinf(cp))[0])
@@ -119,7 +126,10 @@ class LatentGustEstimator(ContractSlave):
             except (OSError, ValueError) as err:
                 raise Refused(f"piv_file {self.p['piv_file']!r}: cannot read a .npy field ({err}); the master "
                               "writes it before every doStep") from None
+        for _ in range(m - 1):  # forecast-only cycles: nothing measured before the step's end
+            self._est.step(np.full(N_SENSORS, np.nan), None if sl is None else np.full_like(sl, np.nan), None)
         self._est.step(cp.copy(), sl, piv)
+        self._t = current_time + step_size
         self._publish()
         if self._est.k % self.p["vorticity_every"] == 0:
             self._write_vorticity()

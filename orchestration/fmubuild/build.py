@@ -91,8 +91,29 @@ def _stage_package(package: str, dest: Path) -> Path:
 XSD_SPECIAL = {"nan": "NaN", "inf": "INF", "-inf": "-INF"}
 
 
-def _patch_description(xml: bytes, units: dict[str, str]) -> bytes:
+#: DefaultExperiment of both Python units: the Fig. 5 duration; the step is the unit's fixed one
+DEFAULT_STOP, DEFAULT_STEP = 6.0, 0.024
+
+
+def _default_step(ident: str, model: Path | None) -> float:
+    """The solver's ``communication_step`` default; the estimator's bundled model Δt, else the
+    shipped models' 0.024 (a model_path model with another Δt needs the host's step set to it)."""
+    import json
+
+    if model is not None:
+        return float(json.loads((Path(model) / "card.json").read_text())["forecast"]["dt"])
+    if ident == SOLVER[3]:
+        from latentgust_contract.signals import SOLVER as SIGNALS
+
+        return float(next(s.default for s in SIGNALS if s.name == "communication_step"))
+    return DEFAULT_STEP
+
+
+def _patch_description(xml: bytes, units: dict[str, str], step: float | None = None) -> bytes:
     root = ET.fromstring(xml)
+    if step is not None and root.find("DefaultExperiment") is None:  # before ModelVariables (FMI 2 schema order)
+        ex = ET.Element("DefaultExperiment", startTime="0.0", stopTime=repr(DEFAULT_STOP), stepSize=repr(step))
+        root.insert(list(root).index(root.find("ModelVariables")), ex)
     used = sorted({units.get(v.get("name"), "1") for v in root.iter("ScalarVariable") if v.find("Real") is not None})
     defs = ET.Element("UnitDefinitions")
     for u in used:
@@ -145,7 +166,10 @@ def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None
             shutil.copytree(model, stage / "model")
             extra.append(str(stage / "model"))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(ROOT / script), "-d", str(tmp), *extra]
+        # --no-variable-step: canHandleVariableCommunicationStepSize false (each unit takes its fixed step,
+        # or a whole multiple of it)
+        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(ROOT / script), "-d", str(tmp),
+               "--no-variable-step", *extra]
         res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
         raw = tmp / f"{ident}.fmu"
         if res.returncode != 0 or not raw.exists():
@@ -169,7 +193,7 @@ def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None
                     continue
                 data = src.read(item)
                 if name == "modelDescription.xml":
-                    data = _patch_description(data, units)
+                    data = _patch_description(data, units, _default_step(ident, model))
                 elif name == f"binaries/linux64/{ident}.so":
                     dst.writestr(_entry(item, f"binaries/linux64/{ident}_pythonfmu.so"), data)
                     data = shim.read_bytes()

@@ -116,12 +116,14 @@ class LatentGustSolver(ContractSlave):
 
     def step(self, current_time: float, step_size: float) -> None:
         s, h = self._solver, self.p["communication_step"]
-        if abs(step_size - h) > 1e-9 * h:
+        m = round(step_size / h)  # a doStep of m·communication_step: m steps of the storage grid
+        if m < 1 or abs(step_size - m * h) > 1e-9 * step_size:
             raise Refused(f"communication step {step_size!r} differs from the parameter "
-                          f"communication_step = {h!r} (the solver step dt = {s.dt!r} divides it)")
+                          f"communication_step = {h!r} times a whole number (the solver step dt = {s.dt!r} "
+                          "divides it)")
         if abs(current_time - s.t) > 1e-9:
             raise Refused(f"fmi2DoStep at t = {current_time!r}, but the solver is at t = {s.t!r}")
-        t_next = (round(s.t / h) + 1) * h  # on the storage grid: advance lands on it exactly
+        t_next = (round(s.t / h) + m) * h  # on the storage grid: advance lands on it exactly
         if s.is_external:
             s.set_alpha_target(t_next, self.values["alpha_in"])
         s.advance(t_next)

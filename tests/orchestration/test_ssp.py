@@ -23,10 +23,27 @@ CASE = CosimCase(t_final=STEPS * H, ensemble_size=30, dropout=0.2, sensor_bias=0
 
 
 @pytest.fixture(scope="module")
-def ssp(fmus, bundled_estimator, tmp_path_factory):
+def buffer_estimator(model_path, tmp_path_factory) -> Path:
+    """The estimator bundling the fixture model with the far-wake buffer in its card (the solver FMU's
+    String default, which an SSP cannot change; the fixture was made with the wake dropped)."""
+    import shutil
+
+    from orchestration.fmubuild.build import ESTIMATOR, build_fmu
+    from solver_fmu.config import wake_fields
+
+    d = tmp_path_factory.mktemp("buffer-model")
+    shutil.copytree(model_path, d / "model")
+    card = json.loads((d / "model" / "card.json").read_text())
+    card["grid"]["wake"] = wake_fields("buffer")
+    (d / "model" / "card.json").write_text(json.dumps(card))
+    return build_fmu(ESTIMATOR, d, d / "model")
+
+
+@pytest.fixture(scope="module")
+def ssp(fmus, buffer_estimator, tmp_path_factory):
     from orchestration.ssp import build_ssp
 
-    units = {"solver": fmus["solver"], "sensor": fmus["sensor"], "estimator": bundled_estimator}
+    units = {"solver": fmus["solver"], "sensor": fmus["sensor"], "estimator": buffer_estimator}
     return build_ssp(tmp_path_factory.mktemp("ssp") / "LatentGust.ssp", units, CASE), units
 
 
@@ -49,13 +66,27 @@ def test_the_archive_holds_the_loop_with_units_and_a_typed_parameter_set(ssp):
                 "resources/LatentGustEstimator.fmu"} <= set(z.namelist())
 
 
-def test_a_false_boolean_against_a_true_start_is_refused(ssp):
-    """fmpy.ssp reads every Boolean parameter as true; a case that needs one false is an SSPError."""
-    from orchestration.ssp import SSPError, build_ssp
+@pytest.mark.parametrize("change,match", [({"model_error": False}, "model_error = false"),
+                                          ({"start": "rest"}, "solver.start = 'rest'")])
+def test_what_fmpy_ssp_cannot_set_is_refused(ssp, change, match):
+    """fmpy.ssp reads every Boolean parameter as true and sets no String: a case that needs a false
+    Boolean against a true start, or a String other than the FMU's start, is an SSPError."""
+    from orchestration.ssp import SSPError, card_of, parameter_set
 
     _, units = ssp
-    with pytest.raises(SSPError, match="model_error = false"):
-        build_ssp(Path(units["solver"]).with_name("never.ssp"), units, replace(CASE, model_error=False))
+    card, h = card_of(units["estimator"])
+    parameter_set(CASE, card, h, units)  # the case itself can be written
+    with pytest.raises(SSPError, match=match):
+        parameter_set(replace(CASE, **change), card, h, units)
+
+
+def test_a_card_whose_wake_is_not_the_solver_default_is_refused(fmus, bundled_estimator):
+    """The fixture's card (wake dropped) needs the solver's String ``wake`` changed: no SSP."""
+    from orchestration.ssp import SSPError, card_of, parameter_set
+
+    card, h = card_of(bundled_estimator)
+    with pytest.raises(SSPError, match="solver.wake = 'drop'"):
+        parameter_set(CASE, card, h, {**fmus, "estimator": bundled_estimator})
 
 
 def _chain(units, start: str) -> dict[str, np.ndarray]:

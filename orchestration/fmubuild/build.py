@@ -8,7 +8,7 @@ four fixes to what pythonfmu writes:
 1. ``binaries/linux64/<id>.so`` becomes the status shim (``fmi2_shim.c``, compiled here with
    ``$CC``/``cc``), which loads the pythonfmu binary (renamed ``<id>_pythonfmu.so``) and maps its
    fmi2Fatal (any Python exception) and fmi2Discard (``do_step`` returned False) to fmi2Error,
-   returns fmi2Error for a call that logged an error, loads libpython in a non-Python host, and
+   returns fmi2Error for a call that logged an error, loads libpython (by its soname) in a non-Python host, and
    neutralises pythonfmu's double release of its ``pyState`` at exit (offset found with ``nm``);
    the win64 binary is dropped (no shim for it: the FMUs are linux64 only);
 2. units: ``<UnitDefinitions>`` and a ``unit`` on every Real, from the adapter's ``units``;
@@ -69,8 +69,9 @@ def _compile_shim(out: Path, pystate_offset: int | None = None) -> Path:
     lib = out / "shim.so"
     import sysconfig
 
-    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
-    libpython = str(Path(libdir) / soname) if libdir and soname else "libpython3.so"
+    # the soname only (no path of the build machine): the host's loader finds it (ld.so.cache,
+    # LD_LIBRARY_PATH); $LATENTGUST_LIBPYTHON overrides it at run time
+    libpython = sysconfig.get_config_var("INSTSONAME") or "libpython3.so"
     defs = [f'-DLIBPYTHON="{libpython}"']
     if pystate_offset is not None:
         defs.append(f"-DPYSTATE_OFFSET={pystate_offset:#x}")

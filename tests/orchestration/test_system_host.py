@@ -1,12 +1,16 @@
 """The estimator FMU in a host process that is not Python (a C program, as a system-level
-tool would load it): the shim loads libpython, the embedded interpreter finds the packages
-through PYTHONPATH, outputs match the fmpy run, and an error still comes back as fmi2Error."""
+tool would load it): the shim loads libpython by its soname, the embedded interpreter finds the
+packages through PYTHONPATH under ``env -i`` with only the documented variables, another python3
+first on PATH and the packages not at the building venv's path; outputs match the fmpy run, and an
+error still comes back as fmi2Error."""
 
 import json
 import os
 import shutil
 import site
 import subprocess
+import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -31,16 +35,46 @@ def host(tmp_path_factory) -> Path:
     return exe
 
 
+def _documented_env(tmp_path) -> dict:
+    """Only the documented variables (docs/cosim.md): PYTHONHOME (the installation with the standard
+    library), PYTHONPATH (site-packages with the FMU's packages, reached through another path than the
+    building venv's: as if it had moved), LD_LIBRARY_PATH (where the loader finds libpython by its
+    soname); and another python3 first on PATH."""
+    fake = tmp_path / "bin"
+    fake.mkdir(exist_ok=True)
+    other = shutil.which("python3", path="/usr/bin:/bin")  # a real other interpreter where there is one
+    if not (fake / "python3").exists():
+        if other and Path(other).resolve() != Path(sys.executable).resolve():
+            (fake / "python3").symlink_to(other)  # without PYTHONHOME its stdlib would be taken: numpy fails
+        else:
+            (fake / "python3").write_text("#!/bin/sh\nexit 1\n")
+            (fake / "python3").chmod(0o755)
+    moved = tmp_path / "moved-site-packages"
+    if not moved.exists():
+        moved.symlink_to(Path(site.getsitepackages()[0]))
+    return {"PATH": f"{fake}:/usr/bin:/bin", "PYTHONHOME": sys.base_prefix, "PYTHONPATH": str(moved),
+            "LD_LIBRARY_PATH": sysconfig.get_config_var("LIBDIR")}
+
+
+def test_no_path_of_the_build_machine_is_in_the_binaries(fmus, tmp_path):
+    """The shim names libpython by its soname only; neither the venv nor the interpreter's folder
+    is baked into a binary."""
+    with zipfile.ZipFile(fmus["estimator"]) as z:
+        blobs = [z.read(n) for n in z.namelist() if n.startswith("binaries/")]
+    for path in (sys.prefix, sys.base_prefix, sysconfig.get_config_var("LIBDIR")):
+        assert not any(path.encode() in b for b in blobs), path
+    assert any(sysconfig.get_config_var("INSTSONAME").encode() in b for b in blobs)
+
+
 def _run(host, fmu, tmp_path, args, n=3):
     md = read_model_description(str(fmu))
     d = tmp_path / "unzipped"
     zipfile.ZipFile(fmu).extractall(d)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     binary = d / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([*site.getsitepackages(), str(HERE.parents[1])]))
     out = subprocess.run([str(host), str(binary), md.guid, (d / "resources").as_uri(), str(n), repr(H),
                           str(vr["C_L_mean"]), *[a.format(**vr) if "{" in a else a for a in args]],
-                         capture_output=True, text=True, env=env, timeout=120)
+                         capture_output=True, text=True, env=_documented_env(tmp_path), timeout=240)
     return out.stdout + out.stderr
 
 
@@ -50,7 +84,7 @@ def test_estimator_in_a_c_host(host, fmus, model_path, tmp_path):
     steps = [line for line in text.splitlines() if line.startswith("step")]
     assert "exit 0" in text and len(steps) == 3 and all("status=0" in s for s in steps), text
     got = [float(s.split("out=")[1]) for s in steps]
-    with FMU(fmus["estimator"], "ref") as e:  # the same run through fmpy (inputs stay 0)
+    with FMU(fmus["estimator"], "ref") as e:  # the same run through fmpy (inputs stay missing)
         e.initialize({"model_path": str(model_path), "ensemble_size": 20})
         ref = []
         for k in range(3):

@@ -25,8 +25,7 @@ def test_ecos_pair_is_jacobi_with_a_one_step_lag(fmus, model_path):
     from orchestration.ecos_master import run_pair
 
     jac = run(fmus["solver"], fmus["estimator"], _case(order="jacobi"), model_path=model_path)
-    g = _CARD["grid"]
-    sp = solver_parameters(_case(), {k: g.get(k) for k in ("reynolds", "dx", "domain", "crop", "wake")}, H, "")
+    sp = solver_parameters(_case(), jac.card, H, "")  # the run's card summary: the fixture's grid
     ep = {"model_path": str(Path(model_path).resolve()), "ensemble_size": 30}
     ec = run_pair(fmus["solver"], fmus["estimator"], sp, ep, H, STEPS, {"solver": CP + ["C_L"], "estimator": EST})
     np.testing.assert_allclose(ec["solver"][:, :11], jac.truth["Cp"][1:], rtol=0, atol=1e-12)

@@ -42,7 +42,8 @@ def stored(tmp_path_factory, model_path):
 
 @pytest.fixture(scope="module")
 def live(fmus, model_path):
-    return run(fmus["solver"], fmus["estimator"], _case(), model_path=model_path)
+    # the replay reads the Cp through the Python sensor model (a plant object bypasses the sensor FMU)
+    return run(fmus["solver"], fmus["estimator"], _case(), model_path=model_path, sensor_fmu="python")
 
 
 def _library(model_path, readings, case):

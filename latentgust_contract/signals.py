@@ -211,7 +211,7 @@ SOLVER: tuple[Signal, ...] = (
 ESTIMATOR: tuple[Signal, ...] = (
     _p("model_path", "String", "1", "model artifact folder (card.json + weights.safetensors); empty: the bundled "
        "resources/model", ""),
-    _p("ensemble_size", "Integer", "1", "ensemble size M", 200, range=Range(2, 100000), case="ensemble_size",
+    _p("ensemble_size", "Integer", "1", "ensemble size M", 200, range=Range(2, 10000), case="ensemble_size",
        setting="ensemble_size", flag="--ensemble"),
     _p("variant", "String", "1", "analysis: 'auto' (sEnKF if d <= M else ES-EnKF), 'senkf' or 'es'", "auto",
        choices=("auto", "senkf", "es"), case="variant", setting="variant"),
@@ -231,7 +231,7 @@ ESTIMATOR: tuple[Signal, ...] = (
        case="center_perturbations", setting="center_perturbations", filter="center_perturbations",
        flag="--center-perturbations"),
     _p("seed", "Integer", "1", "seed of the filter's random generator (initial ensemble, perturbations)", 0,
-       range=Range(0, None), case="filter_seed", setting="seed", flag="--seed"),
+       range=Range(0, INT32_MAX), case="filter_seed", setting="seed", flag="--seed"),
     _p("initial_bias", "Real", "1", "bias added to every component of the initial latent mean (normalised units)",
        0.01, range=Range(), case="initial_bias", setting="initial_bias"),
     _p("initial_variance", "Real", "1", "variance of the initial ensemble about its mean (normalised units)", 1e-4,

@@ -179,8 +179,21 @@ class Card:
                        "reynolds, dx, domain, crop, cp std, vorticity scale") from None
         except ContractError as err:
             raise _bad(f"{err.argument} {err.value!r}", err.expected) from None
+        _check_crop_nodes(summary)
         return cls(summary=summary, latent_dim=n, field_shape=(ny, nx), n_sensors=d, integrator=fc["integrator"],
                    raw=card)
+
+
+def _check_crop_nodes(s: CardSummary, tol: float = 1e-9) -> None:
+    """The crop nodes are the solver's: x_k = crop x_min + k Δx, k < round((x_max − x_min)/Δx)
+    (one cell short of the crop's edge), and the same in y (``solver_fmu.Solver.crop_x``)."""
+    for axis, nodes, lo, hi in (("x", s.crop_x, s.crop[0], s.crop[1]), ("y", s.crop_y, s.crop[2], s.crop[3])):
+        n = round((hi - lo) / s.dx)
+        want = [lo + s.dx * k for k in range(n)]
+        if len(nodes) != n or any(abs(a - b) > tol for a, b in zip(nodes, want, strict=False)):
+            raise _bad(f"grid.crop {list(s.crop)} with dx {s.dx:g} means {n} {axis} nodes from {lo:g}, grid.{axis} has "
+                       f"{len(nodes)} from {nodes[0] if nodes else None}",
+                       f"grid.crop, grid.dx and grid.{axis} of one grid")
 
 
 def wake_parameter(fields: dict | None) -> str:

@@ -218,3 +218,20 @@ def test_contract_imports_only_the_standard_library():
             for m in names:
                 top = m.split(".")[0]
                 assert top in sys.stdlib_module_names or (path.name == "fmu.py" and top == "pythonfmu"), (path, m)
+
+
+@pytest.mark.parametrize("edit", [
+    lambda g: g["crop"].__setitem__(1, g["crop"][1] + 0.5),  # a wider crop than the nodes: a new precursor
+    lambda g: g["crop"].__setitem__(2, g["crop"][2] - 0.1),
+    lambda g: g.__setitem__("dx", g["dx"] * 2),
+], ids=["x_max", "y_min", "dx"])
+def test_check_card_refuses_a_crop_that_disagrees_with_its_nodes(edit):
+    """issue 31 §5: grid.crop, grid.dx and the crop nodes grid.x/grid.y are one grid."""
+    from estimator_fmu.artifact import check_card
+    from estimator_fmu.errors import ArtifactSchemaError
+
+    raw = _card(CARDS[0])
+    check_card(raw)
+    edit(raw["grid"])
+    with pytest.raises(ArtifactSchemaError, match="crop"):
+        check_card(raw)

@@ -31,14 +31,18 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")
     add_flags(p)  # the estimator's: --ensemble, --seed, --noise-variance, --model-error, … (the signal table)
-    p.add_argument("--out", type=Path, default=Path("results/run"), help="output stem: .mcap, .png, .nc")
+    p.add_argument("--out", type=Path, default=Path("results/run"),
+                   help="output stem: STEM.mcap, STEM.png, STEM.nc (a folder: DIR/run.*); never replaces an input "
+                        "or a file cosim did not write")
     p.set_defaults(func=cmd_cosim)
 
 
 def cmd_cosim(args: argparse.Namespace) -> int:
+    from . import outputs
     from .errors import CosimError
     from .figures import decoded_truth, plot_run, save_summary
     from .master import CosimCase, errors, run
+    from .outputs import output_paths, output_stem
     from .recorder import McapRecorder
 
     if not (args.model / "card.json").is_file():
@@ -54,11 +58,12 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     try:
         case = CosimCase(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
                          dropout=args.dropout, order=args.order, slices=args.slices, **flag_values(args))
+        paths = output_paths(output_stem(args.out, "run"))
+        outputs.check_outputs(paths, [args.model / "card.json", *fmus.values()])
     except CosimError as err:
         print(f"latentgust cosim: error: {err}", file=sys.stderr)
         return 2
-    out = args.out
-    rec = McapRecorder(out.with_suffix(".mcap"))
+    rec = McapRecorder(paths["mcap"])
 
     def progress(k, n):
         if k % 25 == 0 or k == n:
@@ -70,8 +75,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     except CosimError as err:
         print(f"latentgust cosim: error: {err}", file=sys.stderr)
         return 2
-    png = plot_run(res, out.with_suffix(".png"), decoded_truth(res, args.model) if len(res.fields_t) else None)
-    nc = save_summary(res, out.with_suffix(".nc"))
+    png = plot_run(res, paths["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
+    nc = save_summary(res, paths["nc"])
     e = errors(res)
     tm = res.timings
     obs = "pressure" + (f" + {len(res.slice_x)} slice(s) at x = {list(res.slice_x)}" if res.slice_x else " only")

@@ -39,9 +39,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from . import outputs
     from .errors import CosimError
     from .figures import decoded_truth, plot_run, save_summary
     from .master import errors
+    from .outputs import output_paths, output_stem
     from .recorder import McapRecorder
     from .replay import ReplaySource, replay
 
@@ -54,18 +56,20 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"latentgust replay: error: FMU {est_fmu} not built: run `make fmus`", file=sys.stderr)
         return 2
     try:
+        paths = output_paths(output_stem(args.out or Path("results/replay") / Path(args.file).stem,
+                                         Path(args.file).stem))
+        outputs.check_outputs(paths, [args.file, args.model / "card.json", est_fmu])
         src = ReplaySource.from_file(args.file)
         over = {"sensor_noise": args.sensor_noise, "dropout": args.dropout, **flag_values(args, *FLAGS)}
         if args.t_final is not None:
             over["t_final"] = args.t_final
-        out = args.out or Path("results/replay") / src.name
-        rec = McapRecorder(out.with_suffix(".mcap"))
+        rec = McapRecorder(paths["mcap"])
         res = replay(src, est_fmu, args.model, recorder=rec, **over)
     except CosimError as err:
         print(f"latentgust replay: error: {err}", file=sys.stderr)
         return 2
-    png = plot_run(res, out.with_suffix(".png"), decoded_truth(res, args.model) if len(res.fields_t) else None)
-    nc = save_summary(res, out.with_suffix(".nc"))
+    png = plot_run(res, paths["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
+    nc = save_summary(res, paths["nc"])
     e, tm = errors(res), res.timings
     print(f"replayed {src.name}: {res.t[-1]:.3f} c/U∞ in {tm['steps']} cycles ({tm['per_step_ms']:.2f} ms/cycle)")
     print(f"C_L RMSE {e['rmse_C_L']:.4f} ({100 * e['rmse_C_L_rel_range']:.1f} % of its range), C_D RMSE "

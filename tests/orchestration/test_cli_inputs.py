@@ -45,3 +45,62 @@ def test_cosim_refuses_out_of_range_values_in_one_line(dummy, capsys, flag, valu
     assert code == 2 and err.startswith("latentgust cosim: error:") and named in err, err
     assert "\n" not in err and "Traceback" not in err and "BadZipFile" not in err
     assert not list(tmp.glob("r*"))
+
+
+# -- outputs never replace inputs (issue 31 §1) and take their names whole (§3) ------------------
+def test_cosim_refuses_to_replace_a_file_it_did_not_write(dummy, capsys):
+    model, fmus, tmp = dummy
+    victim = tmp / "X.nc"
+    victim.write_bytes(b"a result of `latentgust simulate`")
+    code = main(["cosim", "--model", str(model), "--fmus", str(fmus), "--out", str(tmp / "X")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "X.nc" in err and "not an earlier output" in err and "\n" not in err, err
+    assert victim.read_bytes() == b"a result of `latentgust simulate`" and not (tmp / "X.mcap").exists()
+
+
+@pytest.mark.parametrize("out, stem", [("run_K0.5", "run_K0.5"), ("run_K0.5.nc", "run_K0.5"), ("a/b.mcap", "a/b"),
+                                       ("res/", "res/run"), ("v1.2.png", "v1.2")])
+def test_output_names_strip_only_known_suffixes(tmp_path, out, stem):
+    from orchestration.outputs import output_paths, output_stem
+
+    s = output_stem(str(tmp_path / out) + ("/" if out.endswith("/") else ""), "run")
+    assert s == tmp_path / stem
+    assert output_paths(s)["nc"].name == Path(stem).name + ".nc"
+    (tmp_path / "existing").mkdir()
+    assert output_stem(tmp_path / "existing", "run") == tmp_path / "existing" / "run"
+
+
+def test_cli_output_names_keep_the_dots(monkeypatch, dummy):
+    """cosim and replay take their output set from outputs.output_stem (not Path.with_suffix)."""
+    from orchestration import cosim_cli, outputs, replay_cli
+
+    seen = []
+    monkeypatch.setattr(outputs, "check_outputs", lambda paths, inputs: seen.append(paths) or
+                        (_ for _ in ()).throw(outputs.OutputError("stop")))
+    model, fmus, tmp = dummy
+    for cli in (cosim_cli, replay_cli):
+        extra = [str(tmp / "case.nc")] if cli is replay_cli else []
+        main([cli.__name__.split(".")[-1].replace("_cli", ""), *extra, "--model", str(model), "--fmus", str(fmus),
+              "--out", str(tmp / "run_K0.5")])
+    assert [p["mcap"].name for p in seen] == ["run_K0.5.mcap", "run_K0.5.mcap"]
+
+
+def test_replay_never_replaces_its_input(fmus, model_path, tmp_path, capsys):
+    from solver_fmu.cases import paper_gust, paper_ramp
+    from solver_fmu.config import SolverConfig
+    from solver_fmu.io import save_result
+    from solver_fmu.run import simulate
+
+    g = __import__("json").loads((model_path / "card.json").read_text())["grid"]
+    h = __import__("json").loads((model_path / "card.json").read_text())["forecast"]["dt"]
+    cfg = SolverConfig(reynolds=g["reynolds"], dx=g["dx"], domain=tuple(g["domain"]), crop=tuple(g["crop"]),
+                       wake=None, motion=paper_ramp(1.125), gust=paper_gust(0.58, 0.08, 0.07, 0.5), start="rest",
+                       t_final=3 * h, dt=h / 4, store_interval=h)
+    victim = save_result(simulate(cfg), tmp_path / "victim.nc")
+    before = victim.read_bytes()
+    for out in ("victim.nc", "victim"):
+        code = main(["replay", str(victim), "--model", str(model_path), "--fmus", str(fmus["estimator"].parent),
+                     "--ensemble", "10", "--out", str(tmp_path / out)])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and "is the input" in err, err
+    assert victim.read_bytes() == before and not (tmp_path / "victim.mcap").exists()

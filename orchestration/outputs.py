@@ -1,0 +1,81 @@
+"""The output set of ``latentgust cosim``/``replay`` (``STEM.mcap``, ``STEM.png``, ``STEM.nc``):
+its names from ``--out``, and the check before any work that it replaces neither an input of the
+run nor a file that is not an earlier output of the same command (issue 31 §1, §3).
+
+Names: only a known suffix (``.mcap``, ``.nc``, ``.png``) is stripped, so ``--out run_K0.5`` writes
+``run_K0.5.mcap`` …; a trailing slash or an existing folder means ``DIR/<default name>.*``.
+An existing ``.nc``/``.mcap`` is an earlier output when it is a co-simulation summary (the
+``title`` attribute :func:`orchestration.figures.to_dataset` writes) / an MCAP with the
+``latentgust`` metadata record; an existing ``.png`` when a sibling of its set is one.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import CosimError
+
+SUFFIXES = (".mcap", ".png", ".nc")
+SUMMARY_TITLE = "LatentGust co-simulation summary"
+
+
+class OutputError(CosimError):
+    """An output path would replace an input of the run or a file this command did not write."""
+
+
+def output_stem(out: str | Path, default_name: str) -> Path:
+    """The stem of the output set ``--out`` names (see the module docstring)."""
+    text = str(out)
+    p = Path(out)
+    if text.endswith(("/", os.sep)) or p.is_dir():
+        return p / default_name
+    return p.with_suffix("") if p.suffix in SUFFIXES else p
+
+
+def output_paths(stem: Path) -> dict[str, Path]:
+    """``{"mcap": STEM.mcap, "png": STEM.png, "nc": STEM.nc}`` (the suffix appended, never substituted)."""
+    return {s[1:]: stem.with_name(stem.name + s) for s in SUFFIXES}
+
+
+def _is_summary(path: Path) -> bool:
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            title = f.attrs.get("title")
+    except (OSError, ValueError):
+        return False
+    return (title.decode() if isinstance(title, bytes) else title) == SUMMARY_TITLE
+
+
+def _is_recording(path: Path) -> bool:
+    try:
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as f:
+            return any(m.name == "latentgust" for m in make_reader(f).iter_metadata())
+    except Exception:  # noqa: BLE001 — any unreadable file is not an earlier recording
+        return False
+
+
+def check_outputs(paths: dict[str, Path], inputs: list[str | Path]) -> None:
+    """Raise :class:`OutputError` if an output is an input of the run, or exists and is not an
+    earlier output of this command; the folder must be writable (created if absent)."""
+    existing = {k: p for k, p in paths.items() if p.exists()}
+    for p in existing.values():
+        for i in inputs:
+            if Path(i).exists() and os.path.samefile(p, i):
+                raise OutputError(f"output {p} is the input {i} of this run: choose another --out")
+    ours = {k for k, p in existing.items() if (k == "nc" and _is_summary(p)) or (k == "mcap" and _is_recording(p))}
+    for k, p in existing.items():
+        if k not in ours and not (k == "png" and ours):
+            raise OutputError(f"output {p} exists and is not an earlier output of this command: choose another "
+                              "--out or remove it")
+    folder = next(iter(paths.values())).parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"output folder {folder}: cannot be created ({err.strerror})") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"output folder {folder} is not writable")

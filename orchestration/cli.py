@@ -74,7 +74,7 @@ def build_config(args: argparse.Namespace):
 
     import numpy as np
 
-    from solver_fmu.cases import CASES, PAPER_STORE_INTERVAL
+    from solver_fmu.cases import CASES
     from solver_fmu.config import BodyConfig, GustConfig, SolverConfig, parse_wake
     from solver_fmu.errors import ConfigError
 
@@ -114,9 +114,9 @@ def build_config(args: argparse.Namespace):
         gust = None
     if args.store_every is not None and args.store_interval is None:
         cfg = cfg.replace(store_interval=None)  # a named case's cadence gives way to --store-every
-    elif args.store_interval is None and args.dt is None and cfg.store_interval is None:
-        # the paper's cadence by default: snapshots exactly every 0.024, adaptive Δt = 0.024/k
-        cfg = cfg.replace(store_interval=PAPER_STORE_INTERVAL)
+    elif args.store_interval is None and args.dt is not None and args.case not in CASES:
+        # SolverConfig's rule: the 0.024 grid on the adaptive ladder, a given Δt without a grid
+        cfg = cfg.replace(store_interval=None)
     if args.wake is not None:  # not through pick(): 'drop' is the value None
         cfg = cfg.replace(wake=parse_wake(args.wake))
     return cfg.replace(body=body, motion=motion, gust=gust, **pick(
@@ -153,18 +153,11 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="latentgust", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
-    try:  # the dataset stage registers itself when present
-        from training.dataset.cli import add_subparser as add_dataset
-    except ImportError:
-        add_dataset = None
-    if add_dataset is not None:
-        add_dataset(sub)
-    try:  # the training stage likewise
-        from training.train.cli import add_subparser as add_train
-    except ImportError:
-        add_train = None
-    if add_train is not None:
-        add_train(sub)
+    from training.dataset.cli import add_subparser as add_dataset  # the dataset stage
+    from training.train.cli import add_subparser as add_train  # the training stage
+
+    add_dataset(sub)
+    add_train(sub)
     from .cosim_cli import add_subparser as add_cosim  # the co-simulation stage
 
     add_cosim(sub)

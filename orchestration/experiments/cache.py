@@ -28,8 +28,8 @@ import numpy as np
 from solver_fmu.files import atomic_path
 
 #: The packages whose source every piece's key includes unless a call names its own: the solver,
-#: the estimator and the master (the FMUs a co-simulation runs are built from the first two).
-DEFAULT_CODE = ("solver_fmu", "estimator_fmu", "orchestration")
+#: the estimator, the master and the contract they share (the FMUs are built from all but the master).
+DEFAULT_CODE = ("latentgust_contract", "solver_fmu", "estimator_fmu", "orchestration")
 #: Which files count as a module's source.
 SOURCE_SUFFIXES = (".py", ".c", ".h")
 #: Format of a piece file.

@@ -6,6 +6,7 @@ pressure-only, noise variance 1e−4 (normalised Cp units), the shipped model.""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -38,6 +39,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_cosim(args: argparse.Namespace) -> int:
+    from latentgust_contract.card import CardSummary
+
     from . import outputs
     from .errors import CosimError
     from .figures import decoded_truth, plot_run, save_summary
@@ -58,25 +61,30 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     try:
         case = CosimCase(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
                          dropout=args.dropout, order=args.order, slices=args.slices, **flag_values(args))
+        card = CardSummary.from_card(json.loads((args.model / "card.json").read_text()))
+        if round(case.t_final / card.dt) < 1:
+            raise CosimError(f"t_final = {case.t_final!r}: shorter than one step of the model (dt = {card.dt:g})")
         paths = output_paths(output_stem(args.out, "run"))
         outputs.check_outputs(paths, [args.model / "card.json", *fmus.values()])
     except CosimError as err:
         print(f"latentgust cosim: error: {err}", file=sys.stderr)
         return 2
-    rec = McapRecorder(paths["mcap"])
 
     def progress(k, n):
         if k % 25 == 0 or k == n:
             print(f"\r  step {k}/{n}", end="" if k < n else "\n", flush=True)
 
     try:
-        res = run(fmus["LatentGustSolver"], fmus["LatentGustEstimator"], case, model_path=args.model, recorder=rec,
-                  progress=progress)
-    except CosimError as err:
-        print(f"latentgust cosim: error: {err}", file=sys.stderr)
+        with outputs.staged(paths) as tmp:  # the set moves into place only when all of it is written
+            rec = McapRecorder(tmp["mcap"])
+            res = run(fmus["LatentGustSolver"], fmus["LatentGustEstimator"], case, model_path=args.model,
+                      recorder=rec, progress=progress)
+            plot_run(res, tmp["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
+            save_summary(res, tmp["nc"])
+    except (CosimError, OSError) as err:
+        print(f"latentgust cosim: error: {err} (no output written; an earlier set is kept)", file=sys.stderr)
         return 2
-    png = plot_run(res, paths["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
-    nc = save_summary(res, paths["nc"])
+    png, nc = paths["png"], paths["nc"]
     e = errors(res)
     tm = res.timings
     obs = "pressure" + (f" + {len(res.slice_x)} slice(s) at x = {list(res.slice_x)}" if res.slice_x else " only")
@@ -87,5 +95,5 @@ def cmd_cosim(args: argparse.Namespace) -> int:
           f"α̇ RMSE {e['rmse_alpha_dot']:.4f}, ε = {e['epsilon']:.3f} (goal ≤ 0.2)")
     print(f"truth inside mean ± 2σ: C_L {100 * e['coverage_C_L']:.0f} %, α {100 * e['coverage_alpha']:.0f} % "
           "(goal ≥ 90 %)")
-    print(f"recording → {rec.path}\nfigure    → {png}\nsummary   → {nc}")
+    print(f"recording → {paths['mcap']}\nfigure    → {png}\nsummary   → {nc}")
     return 0

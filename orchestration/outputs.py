@@ -12,10 +12,15 @@ An existing ``.nc``/``.mcap`` is an earlier output when it is a co-simulation su
 from __future__ import annotations
 
 import os
+import shutil
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import CosimError
 
+TMP_MARK = ".tmp-"  # as solver_fmu.files.TMP_MARK: a sweeper may remove what holds it
 SUFFIXES = (".mcap", ".png", ".nc")
 SUMMARY_TITLE = "LatentGust co-simulation summary"
 
@@ -79,3 +84,20 @@ def check_outputs(paths: dict[str, Path], inputs: list[str | Path]) -> None:
         raise OutputError(f"output folder {folder}: cannot be created ({err.strerror})") from None
     if not os.access(folder, os.W_OK | os.X_OK):
         raise OutputError(f"output folder {folder} is not writable")
+
+
+@contextmanager
+def staged(paths: dict[str, Path]) -> Iterator[dict[str, Path]]:
+    """Write the set into a hidden staging folder beside it (the names of ``paths`` inside it) and
+    move every staged file into place when the block ends without an error; on an error the staging
+    folder goes and the previous set stays as it was."""
+    final = next(iter(paths.values()))
+    stage = final.parent / f".{final.stem}{TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    stage.mkdir(parents=True)
+    try:
+        yield {k: stage / p.name for k, p in paths.items()}
+        for p in paths.values():
+            if (stage / p.name).exists():
+                os.replace(stage / p.name, p)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

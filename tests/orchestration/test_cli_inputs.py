@@ -104,3 +104,58 @@ def test_replay_never_replaces_its_input(fmus, model_path, tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert code == 2 and "is the input" in err, err
     assert victim.read_bytes() == before and not (tmp_path / "victim.mcap").exists()
+
+
+# -- the outputs are one set (issue 31 §4) --------------------------------------------------------
+def _earlier_set(tmp):
+    """An earlier output set of cosim at tmp/run.* (a summary .nc, a recording .mcap, a figure)."""
+    import h5py
+    from mcap.writer import Writer
+
+    with h5py.File(tmp / "run.nc", "w") as f:
+        f.attrs["title"] = "LatentGust co-simulation summary"
+    with open(tmp / "run.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("latentgust", {"case": "{}"})
+        w.finish()
+    (tmp / "run.png").write_bytes(b"old figure")
+    return {p.name: p.read_bytes() for p in tmp.glob("run.*")}
+
+
+@pytest.mark.parametrize("fail_at", ["run", "summary"])
+def test_a_failed_cosim_leaves_the_previous_set_intact(dummy, monkeypatch, capsys, fail_at):
+    from orchestration import figures, master
+    from orchestration.errors import CosimError
+
+    model, fmus, tmp = dummy
+    before = _earlier_set(tmp)
+
+    def fake_run(solver, est, case, model_path=None, recorder=None, progress=None, **kw):
+        recorder.begin({"case": case.to_dict(), "card_digest": "0", "card": {"crop": [0, 1, 0, 1], "dx": 0.1},
+                        "dt": 0.1})
+        if fail_at == "run":
+            recorder.abort()
+            raise CosimError("the run failed")
+        recorder.end()
+        return type("R", (), {"fields_t": []})()
+
+    def fail_summary(res, path):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(master, "run", fake_run)
+    monkeypatch.setattr(figures, "plot_run", lambda res, path, truth=None: Path(path).write_bytes(b"new") and path)
+    monkeypatch.setattr(figures, "save_summary", fail_summary)
+    code = main(["cosim", "--model", str(model), "--fmus", str(fmus), "--out", str(tmp / "run")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "\n" not in err and "Traceback" not in err, err
+    assert {p.name: p.read_bytes() for p in tmp.glob("run.*")} == before  # nothing new, nothing lost
+    assert not [p for p in tmp.iterdir() if p.name.startswith(".")]  # no staging left behind
+
+
+def test_cosim_shorter_than_one_step_is_refused_before_any_work(dummy, capsys):
+    model, fmus, tmp = dummy
+    code = main(["cosim", "--model", str(model), "--fmus", str(fmus), "--out", str(tmp / "tiny"), "--t-final", "0.01"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "t_final" in err and "step" in err and "\n" not in err, err
+    assert not list(tmp.glob("tiny*"))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from latentgust_contract.errors import CosimError  # the base of every error raised by the co-simulation
 
-__all__ = ["CosimError", "FMUCallError", "ModelCardMismatchError", "ModelNotFoundError", "SliceMismatchError"]
+__all__ = ["CosimError", "FMUCallError", "FMUFileError", "ModelCardMismatchError", "ModelNotFoundError",
+           "SliceMismatchError"]
 
 
 class ModelNotFoundError(CosimError, FileNotFoundError):
@@ -36,3 +37,7 @@ class FMUCallError(CosimError, RuntimeError):
         names = {1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}
         text = "; ".join(messages[-3:]) if messages else "no message"
         super().__init__(f"{instance}: {call} returned {names.get(status, status)}: {text}")
+
+
+class FMUFileError(CosimError, ValueError):
+    """A file given as an FMU cannot be read as one (not a zip, no model description)."""

@@ -29,7 +29,18 @@ from fmpy.fmi2 import (
 
 from solver_fmu.files import atomic_path, cache_dir
 
-from .errors import FMUCallError
+from .errors import FMUCallError, FMUFileError
+
+
+def model_description(path: str | Path):
+    """The FMU's model description (fmpy); a file that is no FMU raises :class:`FMUFileError`."""
+    import zipfile
+
+    try:
+        return read_model_description(str(path))
+    except (zipfile.BadZipFile, KeyError, OSError, ValueError) as err:
+        raise FMUFileError(f"FMU {path} is not a readable FMU ({type(err).__name__}: {err}): rebuild it with "
+                           "`make fmus`") from None
 
 
 def unpacked(path: Path) -> Path:
@@ -61,7 +72,7 @@ class FMU:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"FMU {self.path} does not exist (build it with `make fmus`)")
-        self.md = read_model_description(str(self.path))
+        self.md = model_description(self.path)
         if unzip_dir is None:
             self.dir = str(unpacked(self.path))
         else:

@@ -46,7 +46,7 @@ _EST = {"type": "object", "properties": {k: _NUM for k in ("mean", "std", "lower
 SCHEMAS = {
     "latentgust.Loads": {"type": "object", "properties": {"t": _NUM, "C_L": _NUM, "C_D": _NUM, "alpha": _NUM,
                                                           "alpha_dot": _NUM}},
-    "latentgust.Pressure": {"type": "object", "properties": {
+    "latentgust.Pressure": {"type": "object", "properties": {  # null: a missing reading
         "t": _NUM, "Cp": {"type": "array", "items": {"type": ["number", "null"]}}}},
     "latentgust.LoadsEstimate": {"type": "object", "properties": {"t": _NUM, **{q: _EST for q in
                                                                                 ("C_L", "C_D", "alpha", "alpha_dot")}}},
@@ -162,7 +162,7 @@ class McapRecorder:
         ``slices``: (truth, reading), each (slices, nodes), when the run has slices; ``piv``: the
         PIV field assimilated at this step."""
         self._put("/truth/loads", t, {"t": t, **{q: float(truth[q]) for q in LOADS}})
-        self._put("/truth/cp", t, {"t": t, "Cp": [float(v) for v in truth["Cp"]]})
+        self._put("/truth/cp", t, {"t": t, "Cp": [_num(v) for v in truth["Cp"]]})  # null: missing (a recording)
         if np.isfinite(reading).any() or t > 0:
             self._put("/sensors/cp", t, {"t": t, "Cp": [_num(v) for v in reading]})
         self._put("/estimate/loads", t, {"t": t, **{q: {"mean": est[f"{q}_mean"], "std": est[f"{q}_std"],

@@ -31,11 +31,11 @@ N_SLICES_MAX = N_SLICES
 
 def solver_slice_x(solver_fmu: str | Path) -> tuple[float, ...]:
     """The solver FMU's slice positions: its constants ``slice_x[j]`` (model description)."""
-    from fmpy import read_model_description
+    from .fmi import model_description
 
     if not Path(solver_fmu).is_file():
         raise FileNotFoundError(f"FMU {solver_fmu} does not exist (build it with `make fmus`)")
-    md = read_model_description(str(solver_fmu))
+    md = model_description(solver_fmu)
     found = {}
     for v in md.modelVariables:
         if v.name.startswith("slice_x[") and v.variability == "constant":

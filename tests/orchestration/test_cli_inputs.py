@@ -159,3 +159,35 @@ def test_cosim_shorter_than_one_step_is_refused_before_any_work(dummy, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and "t_final" in err and "step" in err and "\n" not in err, err
     assert not list(tmp.glob("tiny*"))
+
+
+def test_recorder_writes_a_missing_truth_cp_as_null(tmp_path):
+    """issue 31 §6: a recording with NaN Cp (a missing sensor) replays; the recorder wrote no JSON before."""
+    import json as _json
+
+    import numpy as np
+    from mcap.reader import make_reader
+
+    from orchestration.recorder import McapRecorder
+
+    rec = McapRecorder(tmp_path / "r.mcap")
+    rec.begin({"case": {}, "card_digest": "0", "card": {"crop": [0, 1, 0, 1], "dx": 0.1}, "dt": 0.1})
+    cp = np.full(11, 0.5)
+    cp[3] = np.nan
+    est = {**{f"{q}_{s}": 0.0 for q in ("C_L", "C_D", "alpha", "alpha_dot") for s in ("mean", "std")},
+           "Cp_mean": np.zeros(11), "Cp_std": np.zeros(11), "innovation_rms": float("nan"), "spread": 0.1}
+    rec.step(0.1, {"C_L": 0.1, "C_D": 0.2, "alpha": 0.0, "alpha_dot": 0.0, "Cp": cp}, cp, est)
+    rec.end()
+    with open(tmp_path / "r.mcap", "rb") as f:
+        msgs = {c.topic: _json.loads(m.data) for _, c, m in make_reader(f).iter_messages()}
+    assert msgs["/truth/cp"]["Cp"][3] is None and msgs["/sensors/cp"]["Cp"][3] is None
+
+
+@pytest.mark.parametrize("slices", ["none", "1"])
+def test_a_truncated_fmu_is_a_one_line_error(dummy, capsys, slices):
+    """issue 31 §6: a damaged FMU in --fmus (BadZipFile traceback before)."""
+    model, fmus, tmp = dummy
+    code = main(["cosim", "--model", str(model), "--fmus", str(fmus), "--out", str(tmp / "r"), "--slices", slices])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "is not a readable FMU" in err and "make fmus" in err and "\n" not in err, err
+    assert not list(tmp.glob("r.*"))

@@ -38,12 +38,14 @@ def _instrument(solver: Solver) -> dict:
             return out
         return wrapper
 
-    sys_ = solver._system
-    solver._system = System(
+    step = solver.current_step  # the case's one Δt (store_interval None: fixed steps)
+    sys_ = step.system
+    step.system = System(
         timed("heat kernel", sys_.heat), timed("LGF Poisson (FFT)", sys_.streamfunction),
         timed("advection + gust (rhs)", sys_.rhs), timed("no-slip constraint (Schur/CG)", sys_.constrain),
         timed("surface-force corrections (patch heat, compact Poisson)", sys_.heat_compact),
-        timed("surface-force corrections (patch heat, compact Poisson)", sys_.streamfunction_compact), sys_.mask)
+        timed("surface-force corrections (patch heat, compact Poisson)", sys_.streamfunction_compact), sys_.mask,
+        sys_.end_of_step)
     return spent
 
 
@@ -69,7 +71,7 @@ def _poisson_baseline(solver: Solver) -> tuple[float, float]:
     def plain() -> np.ndarray:
         return sfft.irfft2(sym * sfft.rfft2(w, s=shape), s=shape)[:nx, :ny]
 
-    return _median_time(lambda: solver.poisson.solve(w)), _median_time(plain)
+    return _median_time(lambda: solver.assembly.poisson.solve(w)), _median_time(plain)
 
 
 def measure(cfg: SolverConfig, t_start: float, window: float) -> dict:

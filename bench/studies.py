@@ -118,8 +118,7 @@ def cylinder_sequenced(dx: float, x_max: float, y_half: float, t_coarse: float, 
     fine = Solver(fine_cfg)
     gc, gf = coarse.grid, fine.grid
     X, Y = np.meshgrid(gf.xn, gf.yn, indexing="ij")
-    fine.omega = map_coordinates(coarse.omega, ((X - gc.x0) / gc.h, (Y - gc.y0) / gc.h), order=1)
-    fine.psi = fine.poisson.solve(fine.omega)
+    fine.set_state(map_coordinates(coarse.omega, ((X - gc.x0) / gc.h, (Y - gc.y0) / gc.h), order=1))
     t, cl, cd = _record(fine, t_fine)
     return {"dx": dx, "domain": list(fine.config.domain), "delta": fine.config.body.delta.value,
             "coarse": {"dx": 2 * dx, "t": coarse.t}, "dt": fine.dt, "windows": _windows(t, cl, cd, 0.0, window)}

@@ -68,7 +68,7 @@ def wall_cp(s: Solver, fractions: np.ndarray) -> dict[str, np.ndarray]:
     u, v = s.velocity(s.psi)
     depths = sorted({d for ds_, _ in PROBE_RULES.values() for d in ds_})
     nodes = np.stack([(base + d * g.h * normals - (g.x0, g.y0)) / g.h for d in depths])
-    P, ci0, cj0 = diagnostics._pressure_near(s, nodes - 0.5, (u, v))
+    P, ci0, cj0 = diagnostics.pressure_near(s.assembly, s.current_step, s.state, nodes - 0.5, (u, v))
     speed2 = float(s.U @ s.U) or 1.0
     probe = {}
     for d, q in zip(depths, nodes, strict=True):
@@ -81,7 +81,7 @@ def wall_cp(s: Solver, fractions: np.ndarray) -> dict[str, np.ndarray]:
     # jump rule at the surface points themselves, then interpolated along the arc
     pts, vel, kin = s.body_state(s.t)
     nrm = s.body.normals @ R.T
-    E = interpolation_matrix(pts, g.x0 + (ci0 + 0.5) * g.h, g.y0 + (cj0 + 0.5) * g.h, g.h, P.shape, s._delta)
+    E = interpolation_matrix(pts, g.x0 + (ci0 + 0.5) * g.h, g.y0 + (cj0 + 0.5) * g.h, g.h, P.shape, s.assembly.delta)
     fn = filtered_normal_jump(s, nrm)
     cp_pts = (2 * (E @ P.ravel()) + fn + speed2 - (vel**2).sum(axis=1)) / speed2
     n = s.body.n
@@ -94,7 +94,7 @@ def filtered_normal_jump(s: Solver, normals: np.ndarray) -> np.ndarray:
     """f_n = F·n/ds of the surface forcing (force on the fluid), filtered as Goza et al. (2016):
     f̃ = (E Eᵀ f)/(E Eᵀ 1) component by component on the pose's patch."""
     pts, _, kin = s.body_state(s.t)
-    cp = s._schur_at(kin[0], pts).current.cp
+    cp = s.current_step.schur_at(kin[0], pts).current.cp
     F, one = s.force_points, np.ones(s.body.n)
     fx = cp.Eu @ (cp.EuT @ F[:, 0]) / (cp.Eu @ (cp.EuT @ one))
     fy = cp.Ev @ (cp.EvT @ F[:, 1]) / (cp.Ev @ (cp.EvT @ one))

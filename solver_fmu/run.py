@@ -1,6 +1,5 @@
 """Running a case: the steady precursor (saved once, reused) and ``simulate``. Result files
-(``save_result``, ``load_result``, ``to_xarray``) live in :mod:`solver_fmu.io` and are re-exported
-here."""
+(``save_result``, ``load_result``, ``to_xarray``) are :mod:`solver_fmu.io`'s."""
 
 from __future__ import annotations
 
@@ -13,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
 from .config import MotionConfig, MotionKind, SolverConfig
 from .errors import RestartFileError
 from .files import atomic_path, cache_dir
@@ -199,8 +197,3 @@ def simulate(config: SolverConfig, progress: bool = False,
                  "interval": solver.interval},
     )
 
-
-# -- I/O (moved to solver_fmu.io; re-exported here for existing callers) ---------------------
-from .io import load_result, save_result, to_xarray  # noqa: E402
-
-__all__ = ["simulate", "steady_state", "save_result", "load_result", "to_xarray", "__version__"]

@@ -117,9 +117,12 @@ class TimeStepLadder:
       the gust forcing is on within the interval or the next one (look-ahead: the forcing is
       known, so Δt is already small when the pulse starts)."""
 
+    adaptive = True
+
     def __init__(self, cfg: SolverConfig, r_body: float, rate: Callable[[float], float]) -> None:
         self.cfg, self.r_body, self.rate = cfg, r_body, rate
         self.interval = cfg.store_interval
+        self.k0 = max(1, round(self.interval / time_step(cfg)))  # the constant rule's k: the first tables
         self.accuracy = accuracy_time_step(cfg)
         g = cfg.gust
         w = 0.0 if g is None else GUST_WINDOW_SIGMAS * g.sigma_t
@@ -141,3 +144,30 @@ class TimeStepLadder:
         if self.gust_on is not None and t < self.gust_on[1] and t + 2 * T > self.gust_on[0]:
             dt = min(dt, self.gust_dt)
         return max(1, math.ceil(T / dt - 1e-9))
+
+    def choose(self, t: float, speed: Callable[[], float]) -> int:
+        """k of the interval that starts at ``t`` (``speed()``: the flow's max(|u| + |v|) now)."""
+        return self.k(t, speed())
+
+
+class FixedSteps:
+    """A constant Δt: every interval of the storage grid (T = ``interval``) in ``k0`` steps of
+    T/k0; without a storage grid T = Δt and k0 = 1."""
+
+    adaptive = False
+
+    def __init__(self, interval: float, k0: int) -> None:
+        self.interval, self.k0 = interval, k0
+
+    def choose(self, t: float, speed: Callable[[], float]) -> int:
+        return self.k0
+
+
+def step_policy(cfg: SolverConfig, r_body: float, rate: Callable[[float], float]) -> TimeStepLadder | FixedSteps:
+    """The Δt policy of a case: the ladder (a storage grid, no ``dt``) or fixed steps (``dt``
+    given, or no storage grid: the constant rule). ``rate(t)``: α̇ of the body's motion."""
+    if cfg.dt is None and cfg.store_interval is not None:
+        return TimeStepLadder(cfg, r_body, rate)
+    dt0 = time_step(cfg) if cfg.dt is None else cfg.dt
+    interval = cfg.store_interval if cfg.store_interval is not None else dt0
+    return FixedSteps(interval, max(1, round(interval / dt0)))

@@ -106,9 +106,9 @@ def test_spinning_cylinder_drives_a_potential_vortex():
     assert err < 0.05
     # the turning body is refactored as it leaves the reference pose (one build would mean the
     # reference never follows it), but amortised: far fewer builds than steps, and CG stays short
-    iterations = s._schur.iterations
+    iterations = s.current_step.schur.iterations
     assert 1 < s.schur_builds < s.step_index / 5, (s.schur_builds, s.step_index)
-    assert len(iterations) > 0 and max(iterations) <= 2 * s._schur.max_iter, max(iterations)
+    assert len(iterations) > 0 and max(iterations) <= 2 * s.current_step.schur.max_iter, max(iterations)
 
 
 @pytest.mark.slow

@@ -94,8 +94,8 @@ def test_surface_pressure_from_the_body_box_equals_the_full_pressure_field():
     s = Solver(cfg)
     s.advance(0.12)
     near = s.surface_pressure()
-    assert s._box_pressure_poisson is not None  # the sensors' probes fit the body's box
-    s._pressure_box = (0, 1, 0, 1)  # a box no probe fits: the whole field is solved and probed
+    assert s.assembly.box_pressure_solver is not None  # the sensors' probes fit the body's box
+    s.assembly.pressure_box = (0, 1, 0, 1)  # a box no probe fits: the whole field is solved and probed
     whole = s.surface_pressure()
     assert np.abs(near - whole).max() < 1e-10 * np.abs(whole).max()
 
@@ -145,7 +145,7 @@ def test_step_carries_the_streamfunction_of_its_vorticity():
                        gust=GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, t0=0.05), store_interval=None)
     s = Solver(cfg)
     s.advance(0.1)
-    ref = s.poisson.solve(s.omega)
+    ref = s.assembly.poisson.solve(s.omega)
     assert np.abs(s.psi - ref).max() < 1e-12 * np.abs(ref).max()
 
 
@@ -204,17 +204,17 @@ def test_compiled_heat_step_equals_two_correlate1d_passes(a, shape):
 
 
 def test_solver_heat_uses_the_compiled_loop_where_the_kernel_fits_and_correlate1d_beyond():
-    gusty = Solver(SolverConfig(dx=0.04, gust=GustConfig(), store_interval=None))  # the gust's short Δt: narrow kernels
+    gusty = Solver(SolverConfig(dx=0.04, gust=GustConfig(), store_interval=None))  # the gust's short Δt
     fixed = Solver(SolverConfig(dx=0.04, motion=MotionConfig(kind="fixed"), store_interval=None))  # Δt 10× longer
-    assert all(t is not None for t in gusty._heat_taps.values())
-    assert fixed._heat_taps[2] is None and len(fixed._kernels1d[2]) // 2 > kernels.HEAT_REACH
+    assert all(t is not None for t in gusty.current_step.heat_taps.values())
+    assert fixed.current_step.heat_taps[2] is None and len(fixed.current_step.kernels1d[2]) // 2 > kernels.HEAT_REACH
     for s in (gusty, fixed):
         w = np.random.default_rng(14).standard_normal(s.omega.shape)
         for which in (1, 2):
             a = (1 if which == 1 else 2) * s.nu * s.dt / 3 / s.grid.h**2
-            ref = s.mask(_heat(w, a))
-            assert np.abs(s.heat(w, which) - ref).max() < 4e-16 * np.abs(w).max()
-            part = s.heat_compact(Compact(7, 9, w[7:19, 9:20]), which)
+            ref = s.assembly.mask(_heat(w, a))
+            assert np.abs(s.current_step.heat(w, which) - ref).max() < 4e-16 * np.abs(w).max()
+            part = s.current_step.heat_compact(Compact(7, 9, w[7:19, 9:20]), which)
             whole = np.zeros_like(w)
             part.add_to(whole, 1.0)
             src = np.zeros_like(w)
@@ -247,7 +247,7 @@ def test_pressure_source_equals_the_divergence_of_lamb_vector_forcing_and_gust()
     u, v = s.velocity(s.psi)
     qx, qy = g.lamb(s.omega, u, v)
     pts, _, kin = s.body_state(s.t)
-    patch = s._schur_at(kin[0], pts).current
+    patch = s.current_step.schur_at(kin[0], pts).current
     fu, fv = patch.cp.regularize(s.force_points)
     (i0, j0), sub = patch.origin, patch.sub
     sx, sy = -qx, -qy
@@ -256,7 +256,7 @@ def test_pressure_source_equals_the_divergence_of_lamb_vector_forcing_and_gust()
     gx, gy = s.gust.force(s.t)
     ref = g.divergence(sx + gx, sy + gy)
     assert np.abs(fu).max() > 0 and np.abs(gx).max() > 0  # all three parts are present
-    out = pressure_source(s, (u, v))
+    out = pressure_source(s.assembly, s.current_step, s.state, (u, v))
     assert np.abs(out - ref).max() < 1e-13 * np.abs(ref).max()
     lamb_only = kernels.lamb_divergence(s.omega, u, v, g.h, np.full((g.nx - 1, g.ny - 1), np.nan))
     assert np.abs(lamb_only - g.divergence(-qx, -qy)).max() < 1e-13 * np.abs(ref).max()

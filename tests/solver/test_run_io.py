@@ -11,7 +11,8 @@ import xarray as xr
 from orchestration.cli import main
 from solver_fmu.config import GustConfig, MotionConfig, SolverConfig
 from solver_fmu.errors import BlowUpError, RestartFileError
-from solver_fmu.run import load_result, save_result, simulate
+from solver_fmu.io import load_result, save_result
+from solver_fmu.run import simulate
 from solver_fmu.schema import DATA, VARIABLES
 
 TINY = SolverConfig(dx=0.04, domain=(-1.0, 2.0, -0.8, 0.8), crop=(-0.6, 1.8, -0.6, 0.6), t_final=0.12, dt=0.01,

@@ -55,7 +55,7 @@ def test_advance_lands_on_the_storage_grid_and_reuses_the_tables_of_each_k():
     for n in range(1, 21):
         s.advance(n * 0.024)
         assert s.t == n * 0.024
-    assert len(s._sets) == len(set(s.k_history)) > 1  # one table set per k, built once
+    assert len(s.steps) == len(set(s.k_history)) > 1  # one table set per k, built once
     assert s.step_index == sum(s.k_history)
     s.advance(s.t + 0.3 * s.dt)  # off the grid: the last step at or before it
     assert s.t == 20 * 0.024

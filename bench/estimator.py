@@ -20,8 +20,8 @@ import numpy as np
 import torch
 
 from estimator_fmu import EnKF, Observation, Perturbations, Variant
+from estimator_fmu.examples import untrained_model
 from estimator_fmu.fastpath import latent_dynamics, pressure_observation
-from estimator_fmu.networks import build_latent_model
 
 M, N, D_SMALL, D_LARGE = 200, 10, 11, 20_000
 
@@ -82,7 +82,7 @@ def run() -> dict:
 
 def _run() -> dict:
     out: dict = {"threads": 1, "M": M}
-    model = build_latent_model(seed=0, rhs_scale=0.3)
+    model = untrained_model(seed=0, rhs_scale=0.3)  # the paper's shapes (cost only)
     rng = np.random.default_rng(0)
     E0 = (0.5 * rng.standard_normal((M, N))).astype(np.float32)
     y = pressure_observation(model).h(E0[:1])[0].copy()

@@ -13,12 +13,25 @@ filter in real time on one core (the FMU). Results are numerically the torch net
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 from torch import nn
 
 from .errors import ConfigError, ShapeError
 from .models import Dynamics, Observation
-from .networks import LatentModel, NeuralODEStep, explicit_step
+from .networks import NeuralODEStep, explicit_step
+
+
+class LatentModel(Protocol):
+    """What the fast path reads of a model: a trained one (:class:`~estimator_fmu.artifact.TrainedModel`)
+    or the networks of an architecture before training (:class:`~estimator_fmu.examples.UntrainedModel`)."""
+
+    forecast: NeuralODEStep
+    n: int
+
+    @property
+    def pressure(self) -> nn.Sequential: ...
 
 
 class DenseStack:

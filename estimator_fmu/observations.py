@@ -25,7 +25,7 @@ from torch import nn
 
 from .errors import ConfigError, ShapeError
 from .models import Covariance, Observation
-from .networks import FIELD_SHAPE, LOADS_OUTPUTS
+from .networks import LOADS_OUTPUTS
 
 
 def crop_grid(x, y) -> tuple[np.ndarray, np.ndarray]:
@@ -151,10 +151,10 @@ def pressure(loads: nn.Sequential, variance: float = 1e-4) -> Observation:
 
 
 def masked_vorticity(decoder: nn.Sequential, mask: np.ndarray, variance: float = 1e-1,
-                     batch: int = 16, name: str = "vorticity",
-                     field_shape: tuple[int, int] = FIELD_SHAPE) -> Observation:
+                     batch: int = 16, name: str = "vorticity", *,
+                     field_shape: tuple[int, int]) -> Observation:
     """h⁽²⁾(ξ) = R_𝓜 ω̂(ξ): decoded vorticity at the True nodes of ``mask`` (row-major).
-    ``field_shape`` is the decoder's (ny, nx) (a loaded model's ``field_shape``; default the paper's)."""
+    ``field_shape`` is the decoder's (ny, nx) (a model's ``field_shape``)."""
     mask = np.asarray(mask, dtype=bool)
     field_shape = tuple(int(v) for v in field_shape)
     if mask.shape != field_shape:
@@ -169,8 +169,8 @@ def masked_vorticity(decoder: nn.Sequential, mask: np.ndarray, variance: float =
     return Observation(h, int(idx.size), variance, ((name, slice(0, int(idx.size))),))
 
 
-def column_vorticity(decoder: nn.Sequential, columns, variance: float = 1e-1, name: str = "vorticity",
-                     field_shape: tuple[int, int] = FIELD_SHAPE) -> Observation:
+def column_vorticity(decoder: nn.Sequential, columns, variance: float = 1e-1, name: str = "vorticity", *,
+                     field_shape: tuple[int, int]) -> Observation:
     """h⁽²⁾ on whole crop columns (the vertical slices): equal to :func:`masked_vorticity` on the
     mask of those columns — row-major over the mask, i.e. row by row, columns ascending — but the
     decoder runs only on each column's receptive field (:class:`estimator_fmu.columns.ColumnDecoder`)."""

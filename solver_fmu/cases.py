@@ -83,3 +83,19 @@ SHADOW = NamedCase("shadow", "paper §3.2 shadow study: fixed α = 20°, gust D_
 
 #: name → case (the CLI's ``--case`` choices besides ``default``).
 CASES: dict[str, NamedCase] = {c.name: c for c in (FIG4, FIG5, SLICES, SHADOW)}
+
+#: The response decomposition (paper §3.1.1, Fig. 4; MISSION §5.1), one definition for the
+#: experiment (``orchestration.experiments.decomposition``) and the dataset factory's
+#: ``decompose``: the FIG4 case's gust alone (α held at α₀), its ramp alone, and both.
+DECOMPOSITION: dict[str, str] = {"gust_only": "gust only, airfoil fixed at α₀", "ramp_only": "ramp only, no gust",
+                                 "combined": "ramp and gust"}
+#: The paper's instants t₁…t₄ of the decomposition's vorticity panels (Fig. 4).
+DECOMPOSITION_INSTANTS = (1.1, 1.8, 2.8, 3.1)
+
+
+def decomposition(**overrides: object) -> dict[str, SolverConfig]:
+    """name → SolverConfig of the decomposition's runs (:data:`DECOMPOSITION`), with the same
+    SolverConfig ``overrides`` for all three."""
+    runs = {"gust_only": FIG4.gust_only(**overrides), "ramp_only": FIG4.ramp_only(**overrides),
+            "combined": FIG4(**overrides)}
+    return {name: runs[name] for name in DECOMPOSITION}

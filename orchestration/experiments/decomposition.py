@@ -1,7 +1,8 @@
 """Experiment 1 — response decomposition (paper Fig. 4, MISSION §5.1): the FIG4 case's gust alone
-(α held at 0), its ramp alone, and both; three solver runs (no estimation), on the model card's
-grid (the solver defaults without a model). Loads, Cp at sensor 5 and vorticity at the paper's
-instants t₁…t₄ = 1.1, 1.8, 2.8, 3.1."""
+(α held at 0), its ramp alone, and both (``solver_fmu.cases.decomposition``, the one definition
+the dataset factory's ``decompose`` uses too); three solver runs (no estimation), on the model
+card's grid (the solver defaults without a model). Loads, Cp at sensor 5 and vorticity at the
+paper's instants t₁…t₄ = 1.1, 1.8, 2.8, 3.1 (``DECOMPOSITION_INSTANTS``)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,14 @@ import math
 
 import numpy as np
 
+from solver_fmu.cases import DECOMPOSITION, DECOMPOSITION_INSTANTS
+
 from .common import Output, Settings, key_of, nearest, pyplot
 
 NAME = "decomposition"
-INSTANTS = (1.1, 1.8, 2.8, 3.1)
-RUNS = ("gust", "ramp", "combined")
-COLOURS = {"gust": "C0", "ramp": "c", "combined": "m"}
+INSTANTS = DECOMPOSITION_INSTANTS
+RUNS = tuple(DECOMPOSITION)
+COLOURS = {"gust_only": "C0", "ramp_only": "c", "combined": "m"}
 
 
 def grid(settings: Settings) -> dict:
@@ -27,12 +30,12 @@ def grid(settings: Settings) -> dict:
 
 
 def configs(settings: Settings) -> dict:
-    from solver_fmu.cases import FIG4, PAPER_STORE_INTERVAL
+    from solver_fmu.cases import PAPER_STORE_INTERVAL, decomposition
 
     kw = {"t_final": settings.duration(4.0), "start": settings.start, **grid(settings)}
     if settings.substeps:
         kw["dt"] = PAPER_STORE_INTERVAL / settings.substeps
-    return {"gust": FIG4.gust_only(**kw), "ramp": FIG4.ramp_only(**kw), "combined": FIG4(**kw)}
+    return decomposition(**kw)
 
 
 def _summary(r) -> dict:
@@ -52,8 +55,8 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
     results = {}
     for name, cfg in configs(settings).items():
         progress(f"  {NAME}: solver run '{name}'")
-        results[name] = cache.piece(name, key_of(config=cfg.to_json(), solver=solver_version),
-                                    lambda c=cfg: simulate(c))
+        results[name] = cache.piece(name, key_of(config=cfg.identity_json(), solver=solver_version),
+                                    lambda c=cfg: simulate(c), code=("solver_fmu",))
     numbers = {name: _summary(r) for name, r in results.items()}
     claims = _claims(results)
     numbers["claims"] = claims
@@ -78,10 +81,10 @@ def _claims(results) -> dict:
     if early.any():
         peak = {k: float(np.max(v.cl[early])) for k, v in r.items()}
         out["combined early C_L peak above gust and ramp alone (t ∈ [1, 1.2])"] = (
-            f"{peak['combined'] > max(peak['gust'], peak['ramp'])} ({peak})")
+            f"{peak['combined'] > max(peak['gust_only'], peak['ramp_only'])} ({peak})")
     mid = (t >= 1.8) & (t <= 2.8)
     if mid.any():
-        d = float(np.mean(r["combined"].cd[mid] - r["ramp"].cd[mid]))
+        d = float(np.mean(r["combined"].cd[mid] - r["ramp_only"].cd[mid]))
         out["combined C_D above ramp-only over [t₂, t₃]"] = f"{d > 0} (mean difference {d:.4f})"
     return out
 
@@ -95,9 +98,9 @@ def _figures(results, out: Output) -> None:
         axes[0, 1].plot(t, r.cp[:, 4], c)
         axes[1, 0].plot(t, r.cl, c)
         axes[1, 1].plot(t, r.cd, c)
-    if len(results["ramp"].t) > 2:
+    if len(results["ramp_only"].t) > 2:
         ax2 = axes[0, 0].twinx()
-        r = results["ramp"]
+        r = results["ramp_only"]
         ax2.plot(r.t, np.gradient(r.alpha_dot, r.t), "k:", lw=0.8)
         ax2.set_ylabel(r"$\ddot\alpha$ (ramp)")
     for ax, lab in zip(axes.flat, (r"$\alpha$ (deg)", "$C_p$, sensor 5", "$C_L$", "$C_D$"), strict=True):

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
 from estimator_fmu import observations as ob
+from estimator_fmu.artifact import load_model
 from estimator_fmu.fastpath import DenseStack, latent_dynamics, pressure_observation, rk4_from_torch
-from estimator_fmu.networks import LOADS_OUTPUTS, build_latent_model
+from estimator_fmu.networks import LOADS_OUTPUTS, PAPER_ARCHITECTURE, NeuralODEStep, build_networks, pressure_head
 from estimator_fmu.summaries import summarize
 from solver_fmu.config import SolverConfig
 from solver_fmu.io import body_geometry
@@ -21,40 +24,44 @@ _geo = body_geometry(SolverConfig(), ())
 OUTLINE = np.stack([_geo["outline_x"], _geo["outline_y"]], axis=1)
 PIVOT = (0.25, 0.0)
 GEO = (X, Y, OUTLINE, PIVOT)
+FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny"
 
 
 @pytest.fixture(scope="module")
 def model():
-    return build_latent_model(seed=3)
+    """The tiny fixture model (latent n = 4, its own crop): the trainable path's networks."""
+    return load_model(FIXTURE)
 
 
-def test_shapes_match_the_paper(model):
+def test_shapes_match_the_paper():
+    nets = build_networks(PAPER_ARCHITECTURE, seed=3)
     lin = lambda m: [(l.in_features, l.out_features) for l in m if isinstance(l, torch.nn.Linear)]  # noqa: E731,E501
-    assert lin(model.loads) == [(10, 64), (64, 64), (64, 32), (32, 15)]
-    assert lin(model.pressure) == [(10, 64), (64, 64), (64, 32), (32, 11)]
-    assert lin(model.forecast.rhs) == [(10, 128), (128, 256), (256, 128), (128, 10)]
+    assert lin(nets["loads"]) == [(10, 64), (64, 64), (64, 32), (32, 15)]
+    assert lin(pressure_head(nets["loads"])) == [(10, 64), (64, 64), (64, 32), (32, 11)]
+    assert lin(nets["rhs"]) == [(10, 128), (128, 256), (256, 128), (128, 10)]
     x = torch.zeros(2, 10)
-    assert model.vorticity(x).shape == (2, 1, 120, 240)
-    convs = [m.out_channels for m in model.vorticity if isinstance(m, torch.nn.Conv2d)]
+    assert nets["decoder"](x).shape == (2, 1, 120, 240)
+    convs = [m.out_channels for m in nets["decoder"] if isinstance(m, torch.nn.Conv2d)]
     assert convs == [4, 4, 8, 8, 16, 16, 32, 32, 1]
-    assert model.forecast(x).shape == (2, 10)
+    assert NeuralODEStep(nets["rhs"], 0.024)(x).shape == (2, 10)
 
 
 def test_seeded_and_global_rng_untouched():
     torch.manual_seed(123)
     a = torch.rand(1)
     torch.manual_seed(123)
-    m1 = build_latent_model(seed=5)
+    m1 = build_networks(PAPER_ARCHITECTURE, seed=5)
     b = torch.rand(1)
-    m2 = build_latent_model(seed=5)
+    m2 = build_networks(PAPER_ARCHITECTURE, seed=5)
     assert torch.equal(a, b)
-    for p, q in zip(m1.loads.parameters(), m2.loads.parameters(), strict=True):
-        assert torch.equal(p, q)
-    assert torch.all(m1.loads[0].bias == 0)
+    for net in m1:
+        for p, q in zip(m1[net].parameters(), m2[net].parameters(), strict=True):
+            assert torch.equal(p, q)
+    assert torch.all(m1["loads"][0].bias == 0)
 
 
 def test_fastpath_matches_torch(model):
-    E = np.random.default_rng(0).standard_normal((37, 10)).astype(np.float32)
+    E = np.random.default_rng(0).standard_normal((37, model.n)).astype(np.float32)
     with torch.no_grad():
         ref_cp = model.pressure(torch.from_numpy(E)).numpy()
         ref_f = model.forecast(torch.from_numpy(E)).numpy()
@@ -64,10 +71,11 @@ def test_fastpath_matches_torch(model):
     np.testing.assert_allclose(ob.pressure(model.loads).h(E), ref_cp, atol=2e-6)
     dyn = latent_dynamics(model)
     np.testing.assert_allclose(dyn.f(E, 0.0), ref_f, atol=2e-6)
-    euler = build_latent_model(seed=3, method="euler")
+    euler = NeuralODEStep(model.forecast.rhs, model.forecast.dt, "euler")
     with torch.no_grad():
-        ref_e = euler.forecast(torch.from_numpy(E)).numpy()
-    np.testing.assert_allclose(rk4_from_torch(euler.forecast)(E), ref_e, atol=2e-6)
+        ref_e = euler(torch.from_numpy(E)).numpy()
+    np.testing.assert_allclose(rk4_from_torch(euler)(E), ref_e, atol=2e-6)
+    assert np.abs(ref_e - ref_f).max() > 1e-6  # the two steps differ: the Euler path is really taken
 
 
 def test_grid_and_slices():
@@ -121,31 +129,33 @@ def test_shadow_beneath_body_for_sheet_from_above(alpha_deg):
 
 
 def test_concat_blocks_and_variances(model):
+    x, y = model.crop_x, model.crop_y
+    ny = len(y)
     p = ob.pressure(model.loads)
-    v = ob.masked_vorticity(model.vorticity, ob.slice_mask(X, Y, [-0.3]))
+    v = ob.masked_vorticity(model.vorticity, ob.slice_mask(x, y, [-0.3]), field_shape=model.field_shape)
     h = ob.concat(p, v)
-    assert h.d == 131
-    assert h.blocks == (("pressure", slice(0, 11)), ("vorticity", slice(11, 131)))
+    assert h.d == 11 + ny
+    assert h.blocks == (("pressure", slice(0, 11)), ("vorticity", slice(11, 11 + ny)))
     np.testing.assert_array_equal(h.R.variances[:11], 1e-4)
     np.testing.assert_array_equal(h.R.variances[11:], 1e-1)
-    E = np.random.default_rng(1).standard_normal((3, 10)).astype(np.float32)
+    E = np.random.default_rng(1).standard_normal((3, model.n)).astype(np.float32)
     obs = h.h(E)
     np.testing.assert_allclose(obs[:, :11], p.h(E))
     with torch.no_grad():
         w = model.vorticity(torch.from_numpy(E)).numpy()[:, 0]
-    col = np.argmin(abs(X + 0.3))
+    col = np.argmin(abs(x + 0.3))
     np.testing.assert_allclose(obs[:, 11:], w[:, :, col], atol=1e-6)
 
 
 def test_mask_errors():
     with pytest.raises(ValueError, match=r"mask: shape \(10, 10\)"):
-        ob.masked_vorticity(None, np.ones((10, 10), bool))
+        ob.masked_vorticity(None, np.ones((10, 10), bool), field_shape=(120, 240))
     with pytest.raises(ValueError, match="xs"):
         ob.slice_mask(X, Y, [5.0])
 
 
 def test_summaries_one_pass_matches_numpy(model):
-    E = np.random.default_rng(2).standard_normal((50, 10)).astype(np.float64)
+    E = np.random.default_rng(2).standard_normal((50, model.n)).astype(np.float64)
     head = DenseStack(model.loads, np.float64, 64)
     full = head(E).copy()
     for batch in (7, 256):
@@ -153,13 +163,14 @@ def test_summaries_one_pass_matches_numpy(model):
         np.testing.assert_allclose(s.mean, full.mean(0), atol=1e-12)
         np.testing.assert_allclose(s.std, full.std(0, ddof=1), atol=1e-12)
         np.testing.assert_allclose(s.upper - s.lower, 4 * full.std(0, ddof=1), atol=1e-12)
-    vort = ob.masked_vorticity(model.vorticity, np.ones((120, 240), bool), batch=8)
+    ny, nx = model.field_shape
+    vort = ob.masked_vorticity(model.vorticity, np.ones((ny, nx), bool), batch=8, field_shape=model.field_shape)
     E32 = E[:10].astype(np.float32)
     s = summarize(E32, vort.h, batch=4)
     # reference: the same batches decoded and stacked (the decoder's float32 output depends on
     # the batch), moments by numpy in float64
     field = np.concatenate([np.array(vort.h(E32[i:i + 4]), dtype=np.float64) for i in range(0, 10, 4)])
-    assert s.mean.shape == (120 * 240,)
+    assert s.mean.shape == (ny * nx,)
     np.testing.assert_allclose(s.mean, field.mean(0), rtol=0, atol=1e-9 * np.abs(field).max())
     np.testing.assert_allclose(s.std, field.std(0, ddof=1), rtol=0, atol=1e-6 * field.std(0, ddof=1).max())
     assert LOADS_OUTPUTS["CL"] == slice(11, 12)

@@ -205,11 +205,11 @@ def test_decomposition_three_solver_runs(model_path, tmp_path, monkeypatch):
     monkeypatch.setattr(decomposition, "INSTANTS", (2 * H, 4 * H))
     settings = Settings(model=model_path, t_final=4 * H, start="rest", substeps=2)
     cfg = decomposition.configs(settings)
-    assert cfg["gust"].motion.kind.value == "fixed" and cfg["ramp"].gust is None
-    assert cfg["combined"].gust == cfg["gust"].gust and cfg["combined"].motion == cfg["ramp"].motion
+    assert cfg["gust_only"].motion.kind.value == "fixed" and cfg["ramp_only"].gust is None
+    assert cfg["combined"].gust == cfg["gust_only"].gust and cfg["combined"].motion == cfg["ramp_only"].motion
     o = Output(tmp_path / "decomposition")
     n = decomposition.run(settings, o, progress=lambda s: None)
-    assert sorted(o.cache.computed) == ["combined", "gust", "ramp"]
+    assert sorted(o.cache.computed) == ["combined", "gust_only", "ramp_only"]
     assert all(n[r]["snapshots"] == 5 and len(n[r]["at"]) == 2 for r in decomposition.RUNS)
     for f in ("loads.png", "vorticity.png", "numbers.json", "summary.md"):
         assert (tmp_path / "decomposition" / f).stat().st_size > 0, f

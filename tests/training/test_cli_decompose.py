@@ -10,7 +10,7 @@ import pytest
 from tests.training import fakes
 from training.dataset import decompose, generate, load_dataset
 from training.dataset.cli import add_subparser, main
-from training.dataset.decompose import COMPONENTS
+from training.dataset.decompose import COMPONENTS, SNAPSHOT_TIMES, decomposition_plan
 
 
 @pytest.fixture(scope="module")
@@ -56,3 +56,16 @@ def test_decompose_runs_three_components_and_draws_the_figure(tmp_path):
     assert ds.case_ids == sorted(COMPONENTS)
     gust, ramp, both = (ds.case(n).attrs["config"] for n in COMPONENTS)
     assert '"gust": null' in ramp and '"kind": "fixed"' in gust and '"kind": "ramp"' in both
+
+
+def test_the_experiment_and_the_dataset_factory_run_one_decomposition(tmp_path):
+    """One definition (solver_fmu.cases.decomposition): the same runs, names and instants."""
+    from orchestration.experiments import decomposition as experiment
+    from orchestration.experiments.common import Settings
+    from solver_fmu.cases import DECOMPOSITION_INSTANTS
+
+    runs = experiment.configs(Settings(model=tmp_path / "no-model", t_final=6.0, start="steady"))
+    plan = decomposition_plan(t_final=6.0)
+    assert {j.job_id: j.config for j in plan.jobs} == runs
+    assert tuple(runs) == experiment.RUNS == COMPONENTS
+    assert experiment.INSTANTS == SNAPSHOT_TIMES == DECOMPOSITION_INSTANTS == (1.1, 1.8, 2.8, 3.1)

@@ -18,7 +18,7 @@ from estimator_fmu.errors import (
     ArtifactSchemaError,
     EstimatorError,
 )
-from estimator_fmu.networks import PAPER_ARCHITECTURE, build_networks, vorticity_decoder
+from estimator_fmu.networks import PAPER_ARCHITECTURE, build_networks
 from training.train.config import CONFIGS
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny"
@@ -31,8 +31,12 @@ def test_paper_architecture_is_table_a1():
     assert [c.out_channels for c in convs] == [32, 32, 16, 16, 8, 8, 4, 4]
     assert enc.head[0].in_features == 288 + 64  # flatten 288, kinematics 64: concat 352
     assert [m.out_features for m in enc.head if isinstance(m, torch.nn.Linear)] == [256, 128, 10]
-    paper_dec = [p.shape for p in vorticity_decoder(10).parameters()]
-    assert [p.shape for p in nets["decoder"].parameters()] == paper_dec
+    # Table A.1's decoder: Dense 128, 256, 288 → (4, 6, 12) → Conv 4, 4 → Up → Conv 8, 8 → Up →
+    # Conv 16, 16 → Up → Conv 32, 32 → Conv 1 (weights, biases)
+    dense = [(128, 10), (128,), (256, 128), (256,), (288, 256), (288,)]
+    convs = [(4, 4), (4, 4), (8, 4), (8, 8), (16, 8), (16, 16), (32, 16), (32, 32), (1, 32)]
+    paper_dec = dense + [s for o, i in convs for s in ((o, i, 3, 3), (o,))]
+    assert [tuple(p.shape) for p in nets["decoder"].parameters()] == paper_dec
     xi = enc(torch.zeros(2, 1, 120, 240), torch.zeros(2, 2))
     assert xi.shape == (2, 10) and nets["decoder"](xi).shape == (2, 1, 120, 240)
     assert [m.out_features for m in nets["rhs"] if isinstance(m, torch.nn.Linear)] == [128, 256, 128, 10]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver_fmu.cases import FIG4
+from solver_fmu.cases import DECOMPOSITION, DECOMPOSITION_INSTANTS, FIG4, decomposition
 from solver_fmu.motion import pose
 
 from .plan import Job, Plan, Role
@@ -24,9 +24,11 @@ from .store import STORE_SUFFIX
 
 #: MISSION §5.1 (paper Fig. 4): the parameters of the named case ``solver_fmu.cases.FIG4``.
 DECOMPOSITION_CASE = dict(FIG4.params)
-COMPONENTS = ("gust_only", "ramp_only", "combined")
+#: The runs (``solver_fmu.cases.DECOMPOSITION``: the one definition, shared with the experiment).
+COMPONENTS = tuple(DECOMPOSITION)
 SENSOR = 5  # paper numbering; index 4
-SNAPSHOT_TIMES = (1.0, 1.5, 2.0, 3.0, 4.0)
+#: The vorticity rows of the figure: the paper's instants t₁…t₄.
+SNAPSHOT_TIMES = DECOMPOSITION_INSTANTS
 
 
 def decomposition_plan(dx: float = 0.02, t_final: float = 6.0, n_snapshots: int | None = None,
@@ -34,11 +36,8 @@ def decomposition_plan(dx: float = 0.02, t_final: float = 6.0, n_snapshots: int 
     p = DECOMPOSITION_CASE
     kw = dict(dx=dx, t_final=t_final, max_snapshots=n_snapshots, start="steady", precursor_time=precursor_time,
               **solver_options)
-    configs = {"gust_only": (FIG4.gust_only(**kw), "gust only, airfoil fixed at α = 0"),
-               "ramp_only": (FIG4.ramp_only(**kw), "ramp only, no gust"),
-               "combined": (FIG4(**kw), "ramp and gust")}
-    jobs = tuple(Job(name, Role.CASE, f"cases/{name}{STORE_SUFFIX}", c, dict(p), desc)
-                 for name, (c, desc) in configs.items())
+    jobs = tuple(Job(name, Role.CASE, f"cases/{name}{STORE_SUFFIX}", c, dict(p), DECOMPOSITION[name])
+                 for name, c in decomposition(**kw).items())
     meta = {"kind": "decomposition", "case": dict(p), "dx": dx, "t_final": t_final,
             "n_snapshots": n_snapshots, "solver_options": dict(solver_options)}
     return Plan("decomposition", jobs, None, meta)

@@ -16,6 +16,7 @@ import json
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
+from latentgust_contract.signals import default
 from solver_fmu.files import atomic_path, write_json_atomic
 
 from .cache import Cache
@@ -45,7 +46,7 @@ class Settings:
     data: Path | None = None
     fixed_model: Path = Path("models/latentgust-fixed-alpha-v1")
     t_final: float | None = None
-    ensemble: int = 200
+    ensemble: int = default("ensemble_size")
     field_every: int = 5
     start: str = "steady"
     substeps: int = 0

@@ -35,7 +35,10 @@ def cosim_case(settings: Settings, named, name: str | None = None, gust: bool = 
 def live(settings: Settings, case: CosimCase, progress=None) -> CosimResult:
     from ..master import run
 
-    return run(settings.fmu("Solver"), settings.fmu("Estimator"), case, model_path=settings.model, progress=progress)
+    # the master's Python sensor model, not the sensor FMU: the experiments replay these runs through
+    # `replay`, which draws the same noise only from the Python model (a replay bypasses the sensor FMU)
+    return run(settings.fmu("Solver"), settings.fmu("Estimator"), case, model_path=settings.model, progress=progress,
+               sensor_fmu="python")
 
 
 def replayed(settings: Settings, truth: CosimResult, **overrides) -> CosimResult:

@@ -39,8 +39,9 @@ def _live(settings: Settings, case, xs, how: str):
 
     solver, est = settings.fmu("Solver"), settings.fmu("Estimator")
     if how == "case":
-        return run(solver, est, dataclasses.replace(case, slices=tuple(xs), field_std=True), model_path=settings.model)
-    return run(solver, est, case, model_path=settings.model, slices=tuple(xs))
+        return run(solver, est, dataclasses.replace(case, slices=tuple(xs), field_std=True), model_path=settings.model,
+                   sensor_fmu="python")  # as runs.live: the noise a replay can redraw
+    return run(solver, est, case, model_path=settings.model, slices=tuple(xs), sensor_fmu="python")
 
 
 def epsilon_series(res) -> np.ndarray:

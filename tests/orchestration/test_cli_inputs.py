@@ -20,7 +20,7 @@ def dummy(tmp_path):
     shutil.copytree(FIXTURE, model)
     fmus = tmp_path / "fmus"
     fmus.mkdir()
-    for n in ("LatentGustSolver", "LatentGustEstimator"):
+    for n in ("LatentGustSolver", "LatentGustEstimator", "LatentGustSensor"):
         (fmus / f"{n}.fmu").write_bytes(b"not a zip: opening it would fail with BadZipFile")
     return model, fmus, tmp_path
 

@@ -1,0 +1,160 @@
+"""ctypes binding of the native core (``codegen.compile_library(..., fmi=False)``): the generated
+model's forecast, loads head and Jacobian, the C analysis and a whole session, so tests and the
+benchmark hold the C equal to the Python path on the same inputs."""
+
+from __future__ import annotations
+
+import ctypes as C
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+
+_D = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
+VARIANTS = {"auto": 0, "senkf": 1, "es": 2}
+N_SENSORS = 11
+
+
+class Settings(C.Structure):
+    _fields_ = [("M", C.c_int), ("variant", C.c_int), ("model_error", C.c_int),
+                ("noise_variance_cp", C.c_double), ("inflation", C.c_double), ("initial_bias", C.c_double),
+                ("initial_variance", C.c_double), ("process_noise_variance", C.c_double), ("seed", C.c_uint64)]
+
+
+class _Session(C.Structure):  # the leading fields of lgn_session (lgn.h), up to the outputs
+    _fields_ = [("m", C.c_void_p), ("s", Settings), ("n", C.c_int), ("k", C.c_int),
+                *[(f, C.POINTER(C.c_double)) for f in ("E", "Ef", "Y", "L", "Z", "work", "sqrtQ")],
+                ("R", C.c_double * N_SENSORS), ("load_mean", C.c_double * 4), ("load_std", C.c_double * 4),
+                ("cp_mean", C.c_double * N_SENSORS), ("cp_std", C.c_double * N_SENSORS),
+                ("xi_mean", C.c_double * 16), ("xi_std", C.c_double * 16), ("spread", C.c_double),
+                ("innovation_rms", C.c_double), ("n_assimilated", C.c_int), ("gramian_rank", C.c_int),
+                ("error", C.c_char * 256)]
+
+
+class Core:
+    """The core library of one model."""
+
+    def __init__(self, path: str | Path):
+        self.lib = lib = C.CDLL(str(path))
+        lib.lgn_model_forecast.argtypes = [C.c_int, _D, _D]
+        lib.lgn_model_loads.argtypes = [C.c_int, _D, _D]
+        lib.lgn_model_jacobian.argtypes = [C.c_int, _D, _D]
+        lib.lgn_model_gramian_rank.argtypes = [C.c_int, _D, _D, _D, C.c_double]
+        lib.lgn_analysis_alloc.argtypes = [C.c_int, C.c_int, C.c_int, _D, _D, _D, _D, _D, C.c_int, C.c_double, _D,
+                                           C.POINTER(C.c_int), C.POINTER(C.c_int)]
+        lib.lgn_normals.argtypes = [C.c_uint64, C.c_uint32, C.c_uint32, C.c_size_t, _D]
+        lib.lgn_philox4x32.argtypes = [C.POINTER(C.c_uint32 * 4), C.POINTER(C.c_uint32 * 2),
+                                       C.POINTER(C.c_uint32 * 4)]
+        lib.lgn_tanh.argtypes, lib.lgn_tanh.restype = [C.c_double], C.c_double
+        lib.lgn_model_dt.restype = C.c_double
+        lib.lgn_session_new.argtypes = [C.POINTER(Settings), C.c_char_p, C.c_int]
+        lib.lgn_session_new.restype = C.POINTER(_Session)
+        lib.lgn_session_delete.argtypes = [C.POINTER(_Session)]
+        lib.lgn_session_step.argtypes = [C.POINTER(_Session), _D]
+        lib.lgn_session_set_ensemble.argtypes = [C.POINTER(_Session), _D]
+        self.n = lib.lgn_latent_dim()
+        self.dt = lib.lgn_model_dt()
+
+    def _E(self, E) -> np.ndarray:
+        E = np.ascontiguousarray(E, np.float64)
+        if E.ndim != 2 or E.shape[1] != self.n:
+            raise ConfigError("E", E.shape, f"(M, {self.n})")
+        return E
+
+    def forecast(self, E) -> np.ndarray:
+        E = self._E(E)
+        out = np.empty_like(E)
+        self.lib.lgn_model_forecast(E.shape[0], E, out)
+        return out
+
+    def loads(self, E) -> np.ndarray:
+        E = self._E(E)
+        out = np.empty((E.shape[0], 15))
+        self.lib.lgn_model_loads(E.shape[0], E, out)
+        return out
+
+    def jacobian(self, E) -> np.ndarray:
+        """(M, 11, n): the pressure head's Jacobians."""
+        E = self._E(E)
+        out = np.empty((E.shape[0], N_SENSORS, self.n))
+        self.lib.lgn_model_jacobian(E.shape[0], E, out)
+        return out
+
+    def gramian_rank(self, E, y, R, energy: float = 0.99) -> int:
+        E = self._E(E)
+        return int(self.lib.lgn_model_gramian_rank(E.shape[0], E, np.ascontiguousarray(y, np.float64),
+                                                   np.ascontiguousarray(R, np.float64), energy))
+
+    def analysis(self, E, Y, y, R, Z, variant: str = "auto", inflation: float = 1.0) -> tuple[np.ndarray, int, int]:
+        """(Ea, d_used, variant used: 1 sEnKF, 2 ES-EnKF, 0 none); raises RuntimeError on a failed analysis."""
+        E = np.ascontiguousarray(E, np.float64)
+        M, n = E.shape
+        Y, y = np.ascontiguousarray(Y, np.float64), np.ascontiguousarray(y, np.float64)
+        Z = np.ascontiguousarray(Z, np.float64).reshape(-1) if np.size(Z) else np.zeros(1)
+        Ea, du, vu = np.empty_like(E), C.c_int(), C.c_int()
+        rc = self.lib.lgn_analysis_alloc(M, n, y.size, E, Y, y, np.ascontiguousarray(R, np.float64), Z,
+                                         VARIANTS[variant], float(inflation), Ea, C.byref(du), C.byref(vu))
+        if rc:
+            raise RuntimeError(f"lgn_analysis returned {rc}")
+        return Ea, du.value, vu.value
+
+    def normals(self, seed: int, k: int, purpose: int, count: int) -> np.ndarray:
+        z = np.empty(max(count, 1))
+        self.lib.lgn_normals(seed, k, purpose, count, z)
+        return z[:count]
+
+    def philox(self, ctr, key) -> list[int]:
+        c, k, o = (C.c_uint32 * 4)(*ctr), (C.c_uint32 * 2)(*key), (C.c_uint32 * 4)()
+        self.lib.lgn_philox4x32(C.byref(c), C.byref(k), C.byref(o))
+        return list(o)
+
+    def session(self, **kw) -> Session:
+        return Session(self, **kw)
+
+
+class Session:
+    """A C estimation run (``lgn_session``): ``step(cp)`` and the outputs as attributes."""
+
+    def __init__(self, core: Core, ensemble_size: int = 200, variant: str = "auto", model_error: bool = True,
+                 noise_variance_cp: float = 1e-4, inflation: float = 1.0, initial_bias: float = 0.01,
+                 initial_variance: float = 1e-4, process_noise_variance: float = 0.0, seed: int = 0):
+        self.core = core
+        st = Settings(ensemble_size, VARIANTS[variant], int(model_error), noise_variance_cp, inflation, initial_bias,
+                      initial_variance, process_noise_variance, seed)
+        err = C.create_string_buffer(256)
+        self._p = core.lib.lgn_session_new(C.byref(st), err, 256)
+        if not self._p:
+            raise ConfigError("native session", err.value.decode(), "valid settings")
+        self.M, self.n = ensemble_size, core.n
+
+    def __del__(self):
+        if getattr(self, "_p", None):
+            self.core.lib.lgn_session_delete(self._p)
+            self._p = None
+
+    @property
+    def s(self) -> _Session:
+        return self._p.contents
+
+    @property
+    def E(self) -> np.ndarray:
+        return np.ctypeslib.as_array(self.s.E, (self.M, self.n)).copy()
+
+    @E.setter
+    def E(self, value) -> None:
+        self.core.lib.lgn_session_set_ensemble(self._p, np.ascontiguousarray(value, np.float64))
+
+    def step(self, cp) -> None:
+        if self.core.lib.lgn_session_step(self._p, np.ascontiguousarray(cp, np.float64)):
+            raise RuntimeError(self.s.error.decode())
+
+    def outputs(self) -> dict:
+        s, n = self.s, self.n
+        names = ("C_L", "C_D", "alpha", "alpha_dot")
+        out = {q: (s.load_mean[i], s.load_std[i]) for i, q in enumerate(names)}
+        out["Cp"] = (np.array(s.cp_mean[:]), np.array(s.cp_std[:]))
+        out["xi"] = (np.array(s.xi_mean[:n]), np.array(s.xi_std[:n]))
+        out.update(spread=s.spread, innovation_rms=s.innovation_rms, n_assimilated=s.n_assimilated,
+                   gramian_rank=s.gramian_rank, cycle=s.k)
+        return out

@@ -175,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", type=Path, default=None,
                     help="model artifact bundled into the estimator FMU (default: none; the FMU then needs "
                          "its model_path parameter)")
-    ap.add_argument("--only", choices=["solver", "estimator"])
+    ap.add_argument("--only", choices=["solver", "estimator", "native"],
+                    help="build one FMU (native: LatentGustEstimatorC, C; needs --model and is built with it)")
     args = ap.parse_args(argv)
     specs = {"solver": SOLVER, "estimator": ESTIMATOR}
     try:
@@ -183,6 +184,12 @@ def main(argv: list[str] | None = None) -> int:
             if args.only in (None, name):
                 path = build_fmu(spec, args.out, args.model if name == "estimator" else None)
                 print(f"built {path}")
+        if args.only == "native" or (args.only is None and args.model is not None):
+            from .native import build_native_fmu
+
+            if args.model is None:
+                raise BuildError("--only native needs --model (the native estimator compiles the model in)")
+            print(f"built {build_native_fmu(args.model, args.out)}")
     except BuildError as err:
         print(f"fmubuild: error: {err}", file=sys.stderr)
         return 2

@@ -10,8 +10,14 @@ from estimator_fmu.artifact import load_model
 from estimator_fmu.filters import EnKF, Variant
 from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
 from estimator_fmu.models import Covariance, Observation
-from estimator_fmu.observability import (CasadiJacobian, effective_rank, ensemble_cov_sqrt, gramians, spectrum,
-                                         whitened_jacobians)
+from estimator_fmu.observability import (
+    CasadiJacobian,
+    effective_rank,
+    ensemble_cov_sqrt,
+    gramians,
+    spectrum,
+    whitened_jacobians,
+)
 
 from .conftest import SHIPPED, TINY
 

@@ -69,7 +69,7 @@ def test_normals_follow_the_stated_transform(core_for):
     ref = []
     for b in range((count + 1) // 2):
         x = core.philox((b, 0, k, purpose), (seed & 0xffffffff, seed >> 32))
-        u1 = (float(((x[0] << 32 | x[1]) >> 11)) + 0.5) * 2.0**-53
+        u1 = (float((x[0] << 32 | x[1]) >> 11) + 0.5) * 2.0**-53
         u2 = float((x[2] << 32 | x[3]) >> 11) * 2.0**-53
         r = np.sqrt(-2 * np.log(u1))
         ref += [r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)]

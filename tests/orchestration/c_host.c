@@ -2,7 +2,8 @@
  * sets String/Real/Integer start values given as "s:VR=text", "r:VR=number", "i:VR=number",
  * initialises, steps N times at H and prints the Real output VR_OUT and every status.
  * Usage: c_host BINARY GUID RESOURCE_URI N H VR_OUT [start values...]
- * Used by test_system_host.py to show the FMUs load outside a Python host. */
+ * At the end it prints "maps libpython N": how many lines of /proc/self/maps name libpython.
+ * Used by test_system_host.py and tests/native to show the FMUs load outside a Python host. */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -68,6 +69,13 @@ int main(int argc, char **argv) {
         getR(c, &out, 1, &v);
         printf("step %d status=%d out=%.17g\n", k + 1, st, v);
     }
+    int mapped = 0;
+    char line[4096];
+    FILE *maps = fopen("/proc/self/maps", "r");
+    while (maps && fgets(line, sizeof line, maps))
+        if (strstr(line, "libpython")) ++mapped;
+    if (maps) fclose(maps);
+    printf("maps libpython %d\n", mapped);
     term(c);
     freei(c);
     return 0;

@@ -12,6 +12,10 @@
 3. slices: the estimator FMU's cycle (set inputs → doStep → get outputs, M = 200) with 0, 1 and 3
    vorticity slices, interleaved, medians; and the master's whole co-simulated step (solver +
    sensors + estimator) with 0 and 3 slices over a short window.
+4. native: the C estimator FMU (``LatentGustEstimatorC``, built here for ``--native-model``,
+   default the shipped model) against the Python estimator FMU on the same model, the same
+   cycle (set Cp[1..11] → doStep → get the 26 estimate outputs), M = 200, interleaved, medians;
+   with the floating-point work of one cycle and the GFLOP/s each reaches.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "fixtures" / "model-tiny"
+SHIPPED = ROOT / "models" / "latentgust-cpu-v2"
 
 
 def _fmus(folder: Path) -> dict[str, Path]:
@@ -146,15 +151,75 @@ def bench_slices(fmus: dict[str, Path], model_path: Path, cycles: int = 30, step
     return out
 
 
+def cycle_flops(model_path: Path, M: int) -> float:
+    """Floating-point operations of one native cycle: the forecast (one dense stack per RK4 stage),
+    the loads head on the forecast and on the analysis ensemble, the sEnKF analysis (d = 11) and
+    the Gramian's Jacobians; 2 per multiply-add, tanh and the O(M n) updates not counted."""
+    from torch import nn
+
+    from estimator_fmu.artifact import load_model
+
+    model = load_model(model_path)
+    macs = lambda seq: sum(m.in_features * m.out_features for m in seq if isinstance(m, nn.Linear))  # noqa: E731
+    stages = 4 if model.forecast.method == "rk4" else 1
+    n, d = model.n, 11
+    jac = sum(m.in_features * m.out_features for m in model.loads if isinstance(m, nn.Linear)) * n
+    analysis = M * d * d + M * d * n + M * d * n  # BmᵀBm, BmᵀAf, T X
+    return 2.0 * (M * (stages * macs(model.forecast.rhs) + 2 * macs(model.loads)) + M * jac + analysis)
+
+
+def bench_native(python_fmu: Path, model_path: Path, cycles: int = 100, M: int = 200) -> dict:
+    from orchestration.fmi import FMU
+    from orchestration.fmubuild.native import build_native_fmu
+    from orchestration.master import CP, CP_EST, EST, HEALTH
+
+    t = time.perf_counter()
+    native_fmu = build_native_fmu(model_path, Path(tempfile.mkdtemp(prefix="bench-native-")))
+    build_s = time.perf_counter() - t
+    py = FMU(python_fmu, "bench-python")
+    py.initialize({"model_path": str(model_path), "ensemble_size": M})
+    c = FMU(native_fmu, "bench-native")
+    c.initialize({"ensemble_size": M})
+    h = float(c.real(["model_dt"])[0])
+    rng = np.random.default_rng(3)
+    cp0 = py.real(CP_EST[:11])
+    times = {"python": [], "native": []}
+    cpu = {"python": [], "native": []}
+    for k in range(cycles):
+        y = cp0 + 0.01 * rng.standard_normal(11)
+        for name, f in (("python", py), ("native", c)):
+            t, tc = time.perf_counter(), time.process_time()
+            f.set(dict(zip(CP, y, strict=True)))
+            f.do_step(k * h, h)
+            f.real(EST + HEALTH + CP_EST)
+            times[name].append(time.perf_counter() - t)
+            cpu[name].append(time.process_time() - tc)
+    py.close()
+    c.close()
+    flops = cycle_flops(model_path, M)
+    out = {"model": model_path.name, "M": M, "cycles": cycles, "native_build_s": round(build_s, 1),
+           "cycle_mflop": round(flops / 1e6, 1)}
+    for name, ts in times.items():  # CPU time as well: less sensitive to a shared machine's load
+        ms, cms = 1e3 * float(np.median(ts)), 1e3 * float(np.median(cpu[name]))
+        out[f"{name}_cycle_ms"] = round(ms, 3)
+        out[f"{name}_cycle_cpu_ms"] = round(cms, 3)
+        out[f"{name}_gflops"] = round(flops / (ms * 1e-3) / 1e9, 2)
+        out[f"{name}_gflops_cpu"] = round(flops / (cms * 1e-3) / 1e9, 2)
+    out["speedup"] = round(out["python_cycle_ms"] / out["native_cycle_ms"], 2)
+    out["speedup_cpu"] = round(out["python_cycle_cpu_ms"] / out["native_cycle_cpu_ms"], 2)
+    return out
+
+
 def run(model: Path = FIXTURE, fmus: Path = ROOT / "build", cycles: int = 200, steps: int = 10,
-        parts: tuple[str, ...] = ("estimator", "solver", "slices")) -> dict:
+        parts: tuple[str, ...] = ("estimator", "solver", "slices", "native"), native_model: Path = SHIPPED) -> dict:
     import torch
 
     torch.set_num_threads(1)
     paths = _fmus(Path(fmus))
     benches = {"estimator": lambda: bench_estimator(paths["LatentGustEstimator"], Path(model), cycles),
                "solver": lambda: bench_solver(paths["LatentGustSolver"], Path(model), steps),
-               "slices": lambda: bench_slices(paths, Path(model))}
+               "slices": lambda: bench_slices(paths, Path(model)),
+               "native": lambda: bench_native(paths["LatentGustEstimator"], Path(native_model), min(cycles, 100))}
     return {name: benches[name]() for name in parts}
 
 
@@ -164,7 +229,8 @@ if __name__ == "__main__":
     ap.add_argument("--fmus", type=Path, default=ROOT / "build")
     ap.add_argument("--cycles", type=int, default=200)
     ap.add_argument("--steps", type=int, default=10)
-    ap.add_argument("--only", choices=["estimator", "solver", "slices"], help="run one part")
+    ap.add_argument("--native-model", type=Path, default=SHIPPED, help="model of the native-vs-Python part")
+    ap.add_argument("--only", choices=["estimator", "solver", "slices", "native"], help="run one part")
     a = ap.parse_args()
-    parts = (a.only,) if a.only else ("estimator", "solver", "slices")
-    print(json.dumps(run(a.model, a.fmus, a.cycles, a.steps, parts), indent=2))
+    parts = (a.only,) if a.only else ("estimator", "solver", "slices", "native")
+    print(json.dumps(run(a.model, a.fmus, a.cycles, a.steps, parts, a.native_model), indent=2))

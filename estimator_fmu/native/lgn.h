@@ -52,7 +52,7 @@ void lgn_stack_eval(const lgn_stack *s, int M, const double *X, double *Y, doubl
 size_t lgn_forecast_work(const lgn_model *m, int M);
 void lgn_forecast(const lgn_model *m, int M, const double *E, double *Ef, double *work);
 /* J (M, n_rows, n) Jacobians of the loads head's first n_rows outputs. work: lgn_jacobian_work. */
-size_t lgn_jacobian_work(const lgn_model *m);
+size_t lgn_jacobian_work(const lgn_model *m, int M);
 void lgn_loads_jacobian(const lgn_model *m, int M, const double *E, int n_rows, double *J, double *work);
 double lgn_tanh(double x); /* the tanh the layers use (exposed for tests) */
 

@@ -205,7 +205,7 @@ void lgn_symeig(int p, double *A, double *w, double *V) {
 
 size_t lgn_gramian_work(const lgn_model *m, int M) {
     size_t n = (size_t)m->n;
-    return (size_t)M * LGN_N_SENSORS * n + (size_t)M * n + 6 * n * n + n + lgn_jacobian_work(m);
+    return (size_t)M * LGN_N_SENSORS * n + (size_t)M * n + 6 * n * n + n + lgn_jacobian_work(m, M);
 }
 
 int lgn_gramian_rank(const lgn_model *m, int M, const double *E, const double *y, const double *R,

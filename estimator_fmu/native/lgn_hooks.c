@@ -24,7 +24,7 @@ int lgn_model_loads(int M, const double *E, double *L) {
 }
 
 int lgn_model_jacobian(int M, const double *E, double *J) {
-    double *w = malloc(sizeof(double) * lgn_jacobian_work(&LGN_MODEL));
+    double *w = malloc(sizeof(double) * lgn_jacobian_work(&LGN_MODEL, M));
     if (!w) return 1;
     lgn_loads_jacobian(&LGN_MODEL, M, E, LGN_N_SENSORS, J, w);
     free(w);

@@ -162,47 +162,49 @@ void lgn_forecast(const lgn_model *m, int M, const double *E, double *Ef, double
 }
 
 /* ---------------------------------------------------------------------------- Jacobian
- * Forward mode through the loads head: J_0 = I, J_l = diag(φ'_l) W_lᵀ J_{l-1}, φ' = 1 − tanh².
- * work: two (width, n) matrices and one activation vector pair. */
-size_t lgn_jacobian_work(const lgn_model *m) {
-    size_t w = (size_t)stack_width(&m->loads);
-    return 2 * w * (size_t)m->n + 2 * w;
+ * Forward mode through the loads head for all members at once: with Jᵀ_i (n × width) the
+ * transposed Jacobian of member i (Jᵀ_0 = I), a layer maps the stacked (M n × K) Jᵀ to
+ * (Jᵀ W) diag(φ'), φ' = 1 − tanh² of that member's activations: one product of M n rows per
+ * layer. work: lgn_jacobian_work doubles. */
+size_t lgn_jacobian_work(const lgn_model *m, int M) {
+    size_t w = (size_t)stack_width(&m->loads), Mn = (size_t)M * (size_t)m->n;
+    return 2 * (size_t)M * w + 2 * Mn * w + w;
 }
 
 void lgn_loads_jacobian(const lgn_model *m, int M, const double *E, int n_rows, double *J, double *work) {
     int n = m->n;
-    size_t w = (size_t)stack_width(&m->loads);
-    double *Ja = work, *Jb = Ja + w * n, *ha = Jb + w * n, *hb = ha + w;
-    for (int i = 0; i < M; ++i) {
-        int rows = n;
-        for (int a = 0; a < n; ++a) {
-            ha[a] = E[(size_t)i * n + a];
-            for (int c = 0; c < n; ++c) Ja[a * n + c] = a == c;
-        }
-        for (int l = 0; l < m->loads.n_layers; ++l) {
-            const lgn_layer *L = &m->loads.layers[l];
-            int last = l + 1 == m->loads.n_layers, nout = last ? n_rows : L->n_out;
-            double *Jo = last ? J + (size_t)i * n_rows * n : Jb;
-            for (int j = 0; j < nout; ++j) {
-                double s = L->b[j];
-                for (int k = 0; k < rows; ++k) s += ha[k] * L->W[(size_t)k * L->n_out + j];
-                double g = 1.0;
-                if (L->act) {
-                    s = tanh1(s);
-                    g = 1.0 - s * s;
+    size_t w = (size_t)stack_width(&m->loads), Mn = (size_t)M * (size_t)n;
+    double *Ha = work, *Hb = Ha + (size_t)M * w, *Ja = Hb + (size_t)M * w, *Jb = Ja + Mn * w, *zero = Jb + Mn * w;
+    for (size_t j = 0; j < w; ++j) zero[j] = 0.0;
+    for (int i = 0; i < M; ++i)
+        for (int a = 0; a < n; ++a)
+            for (int c = 0; c < n; ++c) Ja[((size_t)i * n + a) * n + c] = a == c;
+    const double *h = E;
+    int last = m->loads.n_layers - 1;
+    for (int l = 0; l <= last; ++l) {
+        const lgn_layer *L = &m->loads.layers[l];
+        int N = L->n_out;
+        gemm_bias((int)Mn, L->n_in, N, Ja, L->W, zero, Jb);
+        if (L->act) {
+            gemm_bias(M, L->n_in, N, h, L->W, L->b, Hb);
+            tanh_inplace((size_t)M * N, Hb);
+            for (int i = 0; i < M; ++i)
+                for (int a = 0; a < n; ++a) {
+                    double *row = Jb + ((size_t)i * n + a) * N;
+                    const double *y = Hb + (size_t)i * N;
+                    for (int j = 0; j < N; ++j) row[j] *= 1.0 - y[j] * y[j];
                 }
-                hb[j] = s;
-                for (int c = 0; c < n; ++c) {
-                    double t = 0.0;
-                    for (int k = 0; k < rows; ++k) t += L->W[(size_t)k * L->n_out + j] * Ja[k * n + c];
-                    Jo[j * n + c] = g * t;
-                }
-            }
-            if (!last) {
-                double *tmp = Ja; Ja = Jb; Jb = tmp;
-                tmp = ha; ha = hb; hb = tmp;
-                rows = nout;
-            }
+            double *t = Ha; Ha = Hb; Hb = t;
+            h = Ha;
+        } else if (l < last) {
+            gemm_bias(M, L->n_in, N, h, L->W, L->b, Hb);
+            double *t = Ha; Ha = Hb; Hb = t;
+            h = Ha;
         }
+        double *t = Ja; Ja = Jb; Jb = t;
     }
+    for (int i = 0; i < M; ++i) /* J_i (n_rows × n) = (Jᵀ_i)ᵀ, first n_rows outputs */
+        for (int j = 0; j < n_rows; ++j)
+            for (int a = 0; a < n; ++a)
+                J[((size_t)i * n_rows + j) * n + a] = Ja[((size_t)i * n + a) * m->loads.layers[last].n_out + j];
 }

@@ -5,6 +5,7 @@ gives the C session's outputs; the state table rejects calls in the wrong state.
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import time
@@ -31,9 +32,13 @@ OUT = ["C_L_mean", "C_L_std", "alpha_mean", "Cp_mean[3]", "Cp_std[5]", "xi_mean[
 def fmu(tmp_path_factory) -> Path:
     from orchestration.fmubuild.native import build_native_fmu
 
-    t = time.perf_counter()
+    def cpu():  # this process and the compiler it waits for: the budget, independent of a shared machine's load
+        c = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return time.process_time() + c.ru_utime + c.ru_stime
+
+    t = cpu()
     path = build_native_fmu(TINY, tmp_path_factory.mktemp("native"))
-    assert time.perf_counter() - t < 30  # the issue's build budget
+    assert cpu() - t < 30  # the build budget (≈ 3 s of CPU on the AMD box)
     return path
 
 

@@ -69,8 +69,10 @@ def _layers(module: nn.Sequential, prefix: str) -> tuple[str, str]:
 
 def model_source(folder: str | os.PathLike) -> str:
     """``lgn_model.c`` for the model artifact in ``folder`` (loaded and validated first)."""
+    from latentgust_contract.card import CardSummary
+
     from ..artifact import _constants, load_model
-    from ..fmu.session import card_digest, card_json
+    from ..fmu.session import card_digest
     from ..models import sym_sqrt
 
     model = load_model(folder)
@@ -99,7 +101,7 @@ def model_source(folder: str | os.PathLike) -> str:
         f"    {rhs},\n    {loads},\n"
         f"    sqrtQ, xi_eq, cp_mean, cp_std, {'cp_err' if err is not None else 'NULL'},\n"
         f"    {fl(shifts)}, {fl(scales)},\n"
-        f"    {_c_string(card_json(model.card))},\n    {_c_string(card_digest(folder))},\n"
+        f"    {_c_string(CardSummary.from_card(model.card).to_json())},\n    {_c_string(card_digest(folder))},\n"
         f"    {_c_string(str(model.card.get('name', '')))}\n}};\n")
     return "".join(parts)
 

@@ -68,11 +68,12 @@ enum { LGN_AUTO = 0, LGN_SENKF = 1, LGN_ES_ENKF = 2 };
 enum { LGN_OK = 0, LGN_ERR_SINGULAR = 1, LGN_ERR_NONFINITE = 2, LGN_ERR_ARG = 3 };
 /* Analysis of forecast E (M, n) with observed ensemble Y (M, d) and y (d; NaN = missing),
  * variances R (d), perturbations Z (M, d_used) (row i: member i, the used components in order).
+ * center: Z is first centred on its ensemble mean and scaled by sqrt(M/(M-1)) (filters.draw_perturbations).
  * Writes Ea (M, n) (may alias E) and *d_used, *variant_used. work: lgn_analysis_work doubles. */
 size_t lgn_analysis_work(int M, int n, int d);
 int lgn_analysis(int M, int n, int d, const double *E, const double *Y, const double *y, const double *R,
-                 const double *Z, int variant, double inflation, double *Ea, int *d_used, int *variant_used,
-                 double *work);
+                 const double *Z, int variant, int center, double inflation, double *Ea, int *d_used,
+                 int *variant_used, double *work);
 /* Effective rank (99 % energy) of the state Gramian C = S (1/M sum_i J_i^T diag(1/R) J_i) S,
  * S = symmetric root of the ensemble covariance of E, J_i the pressure head's Jacobian rows
  * of the used sensors (y not NaN). */
@@ -84,7 +85,7 @@ void lgn_symeig(int p, double *A, double *w, double *V);
 
 /* ------------------------------------------------------------- one run (lgn_session.c) */
 typedef struct {
-    int M, variant, model_error;
+    int M, variant, model_error, center; /* center: DAPPER's PertObs centring of the perturbations */
     double noise_variance_cp, inflation, initial_bias, initial_variance, process_noise_variance;
     uint64_t seed;
 } lgn_settings;

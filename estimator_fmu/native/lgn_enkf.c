@@ -74,8 +74,8 @@ size_t lgn_analysis_work(int M, int n, int d) {
 }
 
 int lgn_analysis(int M, int n, int d, const double *E, const double *Y, const double *y, const double *R,
-                 const double *Z, int variant, double inflation, double *Ea, int *d_used, int *variant_used,
-                 double *work) {
+                 const double *Z, int variant, int center, double inflation, double *Ea, int *d_used,
+                 int *variant_used, double *work) {
     int idx[64], du = 0;
     if (M < 2 || n < 1 || d < 1 || d > 64 || !(inflation > 0.0)) return LGN_ERR_ARG;
     for (int j = 0; j < d; ++j)
@@ -105,12 +105,20 @@ int lgn_analysis(int M, int n, int d, const double *E, const double *Y, const do
     }
     for (int a = 0; a < n; ++a) mu[a] /= M;
     for (int j = 0; j < du; ++j) muY[j] /= M;
+    double zbar[64] = {0}, zs = 1.0;
+    if (center) { /* Z ← (Z − mean) sqrt(M/(M−1)) */
+        for (int i = 0; i < M; ++i)
+            for (int j = 0; j < du; ++j) zbar[j] += Z[(size_t)i * du + j];
+        for (int j = 0; j < du; ++j) zbar[j] /= M;
+        zs = sqrt(M / (M - 1.0));
+    }
     for (int i = 0; i < M; ++i) {
         for (int a = 0; a < n; ++a) Af[(size_t)i * n + a] = (Ea[(size_t)i * n + a] - mu[a]) * s;
         for (int j = 0; j < du; ++j) {
             double yi = Y[(size_t)i * d + idx[j]];
             Bm[(size_t)i * du + j] = (yi - muY[j]) * Ws[j];
-            T[(size_t)i * du + j] = (y[idx[j]] - yi) * W[j] - Z[(size_t)i * du + j];
+            double z = center ? (Z[(size_t)i * du + j] - zbar[j]) * zs : Z[(size_t)i * du + j];
+            T[(size_t)i * du + j] = (y[idx[j]] - yi) * W[j] - z;
         }
     }
     if (v == LGN_SENKF) { /* ΔE = T (BmᵀBm + I)⁻¹ Bmᵀ Af */

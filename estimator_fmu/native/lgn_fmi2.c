@@ -124,7 +124,7 @@ static int allowed(Comp *c, int fn) {
 }
 
 static void defaults(Comp *c) {
-    c->set = (lgn_settings){.M = 200, .variant = LGN_AUTO, .model_error = 1, .noise_variance_cp = 1e-4,
+    c->set = (lgn_settings){.M = 200, .variant = LGN_AUTO, .model_error = 1, .center = 0, .noise_variance_cp = 1e-4,
                             .inflation = 1.0, .initial_bias = 0.01, .initial_variance = 1e-4,
                             .process_noise_variance = 0.0, .seed = 0};
     strcpy(c->variant, "auto");
@@ -229,7 +229,7 @@ static int is_parameter(fmi2ValueReference vr, int type) { /* type: 0 Real, 1 In
     switch (type) {
     case 0: return vr >= VR_NOISE_VARIANCE_CP && vr <= VR_INITIAL_VARIANCE;
     case 1: return vr == VR_ENSEMBLE_SIZE || vr == VR_SEED;
-    case 2: return vr == VR_MODEL_ERROR;
+    case 2: return vr == VR_MODEL_ERROR || vr == VR_CENTER_PERTURBATIONS;
     default: return vr == VR_VARIANT;
     }
 }
@@ -298,8 +298,9 @@ EXPORT fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr
     Comp *c = comp;
     if (!allowed(c, F_GetBoolean)) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i) {
-        if (vr[i] != VR_MODEL_ERROR) return unknown(c, "fmi2GetBoolean", vr[i]);
-        value[i] = c->set.model_error;
+        if (vr[i] == VR_MODEL_ERROR) value[i] = c->set.model_error;
+        else if (vr[i] == VR_CENTER_PERTURBATIONS) value[i] = c->set.center;
+        else return unknown(c, "fmi2GetBoolean", vr[i]);
     }
     return fmi2OK;
 }
@@ -363,7 +364,8 @@ EXPORT fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr
     for (size_t i = 0; i < nvr; ++i) {
         if (!is_parameter(vr[i], 2)) return unknown(c, "fmi2SetBoolean", vr[i]);
         if (!PARAMETERS_OPEN(c)) return fixed_parameter(c, "fmi2SetBoolean", vr[i]);
-        c->set.model_error = value[i] != 0;
+        if (vr[i] == VR_MODEL_ERROR) c->set.model_error = value[i] != 0;
+        else c->set.center = value[i] != 0;
     }
     return fmi2OK;
 }

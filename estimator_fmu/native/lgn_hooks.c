@@ -40,10 +40,11 @@ int lgn_model_gramian_rank(int M, const double *E, const double *y, const double
 }
 
 int lgn_analysis_alloc(int M, int n, int d, const double *E, const double *Y, const double *y, const double *R,
-                       const double *Z, int variant, double inflation, double *Ea, int *d_used, int *variant_used) {
+                       const double *Z, int variant, int center, double inflation, double *Ea, int *d_used,
+                       int *variant_used) {
     double *w = malloc(sizeof(double) * lgn_analysis_work(M, n, d));
     if (!w) return LGN_ERR_ARG;
-    int rc = lgn_analysis(M, n, d, E, Y, y, R, Z, variant, inflation, Ea, d_used, variant_used, w);
+    int rc = lgn_analysis(M, n, d, E, Y, y, R, Z, variant, center, inflation, Ea, d_used, variant_used, w);
     free(w);
     return rc;
 }

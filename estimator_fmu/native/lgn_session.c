@@ -155,7 +155,8 @@ int lgn_session_step(lgn_session *s, const double *cp) {
     }
     lgn_normals(s->s.seed, (uint32_t)k, LGN_DRAW_OBSERVATION, (size_t)M * du, s->Z);
     int used, variant;
-    int rc = lgn_analysis(M, n, d, s->Ef, s->Y, y, s->R, s->Z, s->s.variant, s->s.inflation, s->E, &used, &variant,
+    int rc = lgn_analysis(M, n, d, s->Ef, s->Y, y, s->R, s->Z, s->s.variant, s->s.center, s->s.inflation, s->E, &used,
+                          &variant,
                           s->work);
     if (rc) {
         snprintf(s->error, sizeof s->error, "%s: cycle %d: %s", rc == LGN_ERR_SINGULAR ? "SingularInnovationError"

@@ -17,7 +17,7 @@ N_SENSORS = 11
 
 
 class Settings(C.Structure):
-    _fields_ = [("M", C.c_int), ("variant", C.c_int), ("model_error", C.c_int),
+    _fields_ = [("M", C.c_int), ("variant", C.c_int), ("model_error", C.c_int), ("center", C.c_int),
                 ("noise_variance_cp", C.c_double), ("inflation", C.c_double), ("initial_bias", C.c_double),
                 ("initial_variance", C.c_double), ("process_noise_variance", C.c_double), ("seed", C.c_uint64)]
 
@@ -41,8 +41,8 @@ class Core:
         lib.lgn_model_loads.argtypes = [C.c_int, _D, _D]
         lib.lgn_model_jacobian.argtypes = [C.c_int, _D, _D]
         lib.lgn_model_gramian_rank.argtypes = [C.c_int, _D, _D, _D, C.c_double]
-        lib.lgn_analysis_alloc.argtypes = [C.c_int, C.c_int, C.c_int, _D, _D, _D, _D, _D, C.c_int, C.c_double, _D,
-                                           C.POINTER(C.c_int), C.POINTER(C.c_int)]
+        lib.lgn_analysis_alloc.argtypes = [C.c_int, C.c_int, C.c_int, _D, _D, _D, _D, _D, C.c_int, C.c_int, C.c_double,
+                                           _D, C.POINTER(C.c_int), C.POINTER(C.c_int)]
         lib.lgn_normals.argtypes = [C.c_uint64, C.c_uint32, C.c_uint32, C.c_size_t, _D]
         lib.lgn_philox4x32.argtypes = [C.POINTER(C.c_uint32 * 4), C.POINTER(C.c_uint32 * 2),
                                        C.POINTER(C.c_uint32 * 4)]
@@ -86,7 +86,8 @@ class Core:
         return int(self.lib.lgn_model_gramian_rank(E.shape[0], E, np.ascontiguousarray(y, np.float64),
                                                    np.ascontiguousarray(R, np.float64), energy))
 
-    def analysis(self, E, Y, y, R, Z, variant: str = "auto", inflation: float = 1.0) -> tuple[np.ndarray, int, int]:
+    def analysis(self, E, Y, y, R, Z, variant: str = "auto", inflation: float = 1.0,
+                 center: bool = False) -> tuple[np.ndarray, int, int]:
         """(Ea, d_used, variant used: 1 sEnKF, 2 ES-EnKF, 0 none); raises RuntimeError on a failed analysis."""
         E = np.ascontiguousarray(E, np.float64)
         M, n = E.shape
@@ -94,7 +95,8 @@ class Core:
         Z = np.ascontiguousarray(Z, np.float64).reshape(-1) if np.size(Z) else np.zeros(1)
         Ea, du, vu = np.empty_like(E), C.c_int(), C.c_int()
         rc = self.lib.lgn_analysis_alloc(M, n, y.size, E, Y, y, np.ascontiguousarray(R, np.float64), Z,
-                                         VARIANTS[variant], float(inflation), Ea, C.byref(du), C.byref(vu))
+                                         VARIANTS[variant], int(center), float(inflation), Ea,
+                                         C.byref(du), C.byref(vu))
         if rc:
             raise RuntimeError(f"lgn_analysis returned {rc}")
         return Ea, du.value, vu.value
@@ -118,10 +120,11 @@ class Session:
 
     def __init__(self, core: Core, ensemble_size: int = 200, variant: str = "auto", model_error: bool = True,
                  noise_variance_cp: float = 1e-4, inflation: float = 1.0, initial_bias: float = 0.01,
-                 initial_variance: float = 1e-4, process_noise_variance: float = 0.0, seed: int = 0):
+                 initial_variance: float = 1e-4, process_noise_variance: float = 0.0, seed: int = 0,
+                 center_perturbations: bool = False):
         self.core = core
-        st = Settings(ensemble_size, VARIANTS[variant], int(model_error), noise_variance_cp, inflation, initial_bias,
-                      initial_variance, process_noise_variance, seed)
+        st = Settings(ensemble_size, VARIANTS[variant], int(model_error), int(center_perturbations), noise_variance_cp,
+                      inflation, initial_bias, initial_variance, process_noise_variance, seed)
         err = C.create_string_buffer(256)
         self._p = core.lib.lgn_session_new(C.byref(st), err, 256)
         if not self._p:

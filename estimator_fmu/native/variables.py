@@ -1,18 +1,32 @@
-"""The native estimator FMU's variables: the one table its model description and its C value
-references (``lgn_vars.h``) are both generated from (``estimator_fmu.native.codegen``).
-
-Names, units and meanings follow the Python FMU (``estimator_fmu/fmu/latentgust_estimator.py``)
-for the scalar outputs it shares; ``gramian_rank`` is new. Value references are grouped by kind.
+"""The native estimator FMU's variables: the rows of the estimator's signal table
+(:data:`latentgust_contract.signals.ESTIMATOR`: type, causality, unit, description, default) that
+the C unit implements, plus its own ``gramian_rank``; each with a value reference. Its model
+description and its C value references (``lgn_vars.h``) are both generated from :func:`variables`
+(``estimator_fmu.native.codegen``). Pressure only: no slices, PIV, vorticity files or model path
+(the model is compiled in). ``Cp[i]`` start as NaN (missing) here.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-N_SENSORS = 11
-N_LATENT_MAX = 16
-LOADS = (("C_L", "1", "lift coefficient"), ("C_D", "1", "drag coefficient"),
-         ("alpha", "rad", "angle of attack"), ("alpha_dot", "rad U_inf/c", "pitch rate"))
+from latentgust_contract.signals import ESTIMATOR_BY_NAME
+
+#: signal-table rows the native unit implements → (first value reference, C macro stem)
+ROWS = {"ensemble_size": (1, "ENSEMBLE_SIZE"), "seed": (2, "SEED"), "variant": (1, "VARIANT"),
+        "model_error": (1, "MODEL_ERROR"), "center_perturbations": (2, "CENTER_PERTURBATIONS"),
+        "noise_variance_cp": (1, "NOISE_VARIANCE_CP"), "process_noise_variance": (2, "PROCESS_NOISE_VARIANCE"),
+        "inflation": (3, "INFLATION"), "initial_bias": (4, "INITIAL_BIAS"), "initial_variance": (5, "INITIAL_VARIANCE"),
+        "model_dt": (10, "MODEL_DT"), "latent_dim": (10, "LATENT_DIM"), "n_slices": (11, "N_SLICES"),
+        "card_digest": (10, "CARD_DIGEST"), "card_summary": (11, "CARD_SUMMARY"),
+        "Cp": (100, "CP_IN"),
+        "C_L_mean": (20, "LOAD_MEAN_0"), "C_L_std": (21, "LOAD_STD_0"), "C_D_mean": (22, "LOAD_MEAN_1"),
+        "C_D_std": (23, "LOAD_STD_1"), "alpha_mean": (24, "LOAD_MEAN_2"), "alpha_std": (25, "LOAD_STD_2"),
+        "alpha_dot_mean": (26, "LOAD_MEAN_3"), "alpha_dot_std": (27, "LOAD_STD_3"),
+        "Cp_mean": (200, "CP_MEAN"), "Cp_std": (300, "CP_STD"), "xi_mean": (400, "XI_MEAN"), "xi_std": (500, "XI_STD"),
+        "innovation_rms": (30, "INNOVATION_RMS"), "spread": (31, "SPREAD"), "n_assimilated": (30, "N_ASSIMILATED"),
+        "cycle": (31, "CYCLE")}
 
 
 @dataclass(frozen=True)
@@ -21,77 +35,46 @@ class Var:
     vr: int
     type: str  # Real | Integer | Boolean | String
     causality: str  # parameter | calculatedParameter | input | output
+    variability: str
     macro: str  # C name of the value reference
     description: str
     start: str | None = None
     unit: str | None = None
 
     @property
-    def variability(self) -> str:
-        if self.causality in ("parameter", "calculatedParameter"):
-            return "fixed"
-        return "discrete" if self.causality == "output" else "continuous" if self.type == "Real" else "discrete"
-
-    @property
     def initial(self) -> str | None:
         return {"parameter": "exact", "calculatedParameter": "calculated", "output": "exact"}.get(self.causality)
 
 
+def _start(value, type_: str) -> str | None:
+    if value is None:
+        return None
+    if type_ == "Boolean":
+        return "true" if value else "false"
+    if type_ == "Real":
+        v = float(value)
+        return "NaN" if math.isnan(v) else repr(v)
+    return str(value)
+
+
 def variables() -> list[Var]:
-    v: list[Var] = []
-    par = "parameter"
-    v += [Var("ensemble_size", 1, "Integer", par, "VR_ENSEMBLE_SIZE", "ensemble size M", "200"),
-          Var("seed", 2, "Integer", par, "VR_SEED", "seed of the filter's Philox4x32-10 streams (initial ensemble, "
-              "process noise, perturbations)", "0"),
-          Var("variant", 1, "String", par, "VR_VARIANT", "analysis: 'auto' (sEnKF if d <= M else ES-EnKF), 'senkf' "
-              "or 'es'", "auto"),
-          Var("model_error", 1, "Boolean", par, "VR_MODEL_ERROR", "add the card's per-sensor representation error "
-              "of the pressure head to noise_variance_cp", "true"),
-          Var("noise_variance_cp", 1, "Real", par, "VR_NOISE_VARIANCE_CP", "observation-noise variance of each Cp "
-              "sensor, in the model's normalised Cp units", "0.0001", "1"),
-          Var("process_noise_variance", 2, "Real", par, "VR_PROCESS_NOISE_VARIANCE", "process noise Q = value * I "
-              "per forecast step (normalised latent units); 0: the card's Q", "0", "1"),
-          Var("inflation", 3, "Real", par, "VR_INFLATION", "multiplicative inflation of the analysis anomalies",
-              "1", "1"),
-          Var("initial_bias", 4, "Real", par, "VR_INITIAL_BIAS", "bias added to every component of the initial "
-              "latent mean (normalised units)", "0.01", "1"),
-          Var("initial_variance", 5, "Real", par, "VR_INITIAL_VARIANCE", "variance of the initial ensemble about its "
-              "mean (normalised units)", "0.0001", "1")]
-    calc = "calculatedParameter"
-    v += [Var("model_dt", 10, "Real", calc, "VR_MODEL_DT", "the model's forecast step: the communication step to use",
-              unit="c/U_inf"),
-          Var("latent_dim", 10, "Integer", calc, "VR_LATENT_DIM", "latent dimension n of the model"),
-          Var("n_slices", 11, "Integer", calc, "VR_N_SLICES", "number of vorticity slices assimilated (always 0: "
-              "pressure only)"),
-          Var("card_digest", 10, "String", calc, "VR_CARD_DIGEST", "sha256 (16 hex digits) of the model card"),
-          Var("card_summary", 11, "String", calc, "VR_CARD_SUMMARY", "JSON: the card's grid, sensors and model dt "
-              "(estimator_fmu.fmu.session.card_summary)")]
-    for i in range(N_SENSORS):
-        v.append(Var(f"Cp[{i + 1}]", 100 + i, "Real", "input", f"VR_CP_IN_{i}", f"measured pressure coefficient at "
-                     f"sensor {i + 1}; NaN: missing in this cycle", "NaN", "1"))
-    for q, (name, unit, desc) in enumerate(LOADS):
-        v.append(Var(f"{name}_mean", 20 + 2 * q, "Real", "output", f"VR_LOAD_MEAN_{q}", f"estimated {desc}: ensemble "
-                     "mean", "0", unit))
-        v.append(Var(f"{name}_std", 21 + 2 * q, "Real", "output", f"VR_LOAD_STD_{q}", f"estimated {desc}: ensemble "
-                     "standard deviation", "0", unit))
-    for i in range(N_SENSORS):
-        v.append(Var(f"Cp_mean[{i + 1}]", 200 + i, "Real", "output", f"VR_CP_MEAN_{i}", f"estimated Cp at sensor "
-                     f"{i + 1}: mean", "0", "1"))
-        v.append(Var(f"Cp_std[{i + 1}]", 300 + i, "Real", "output", f"VR_CP_STD_{i}", f"estimated Cp at sensor "
-                     f"{i + 1}: std", "0", "1"))
-    for i in range(N_LATENT_MAX):
-        v.append(Var(f"xi_mean[{i + 1}]", 400 + i, "Real", "output", f"VR_XI_MEAN_{i}", f"latent state component "
-                     f"{i + 1} (normalised; 0 beyond latent_dim)", "0", "1"))
-        v.append(Var(f"xi_std[{i + 1}]", 500 + i, "Real", "output", f"VR_XI_STD_{i}", f"latent state component "
-                     f"{i + 1}: std", "0", "1"))
-    v += [Var("innovation_rms", 30, "Real", "output", "VR_INNOVATION_RMS", "health: RMS of the whitened innovation "
-              "over the assimilated sensors (NaN if none)", "0", "1"),
-          Var("spread", 31, "Real", "output", "VR_SPREAD", "health: RMS ensemble standard deviation of the latent "
-              "state", "0", "1"),
-          Var("n_assimilated", 30, "Integer", "output", "VR_N_ASSIMILATED", "health: Cp sensors assimilated in the "
-              "last cycle", "0"),
-          Var("cycle", 31, "Integer", "output", "VR_CYCLE", "forecast-analysis cycles done", "0"),
-          Var("gramian_rank", 32, "Integer", "output", "VR_GRAMIAN_RANK", "rank at 99 % energy of the one-step "
-              "observability Gramian through the sensors used this cycle (pressure head's Jacobian at the forecast "
-              "ensemble; 0 when none)", "0")]
-    return v
+    out = []
+    for name, (vr, stem) in ROWS.items():
+        s = ESTIMATOR_BY_NAME[name]
+        default = s.default
+        if name == "Cp":
+            default = math.nan  # missing until the host sets it
+        if s.causality == "output" and default is None:
+            default = 0
+        for i, full in enumerate(s.names):
+            macro = f"VR_{stem}" if not s.dims else f"VR_{stem}_{i}"
+            desc = s.element_description((i + 1,) if s.dims else ())
+            if name == "n_slices":
+                desc = "number of vorticity slices assimilated (0: the native estimator is pressure only)"
+            out.append(Var(full, vr + i, s.type, s.causality, s.variability, macro, desc,
+                           None if s.causality == "calculatedParameter" else _start(default, s.type),
+                           s.unit if s.type == "Real" else None))
+    out.append(Var("gramian_rank", 32, "Integer", "output", "discrete", "VR_GRAMIAN_RANK", "rank at 99 % energy of "
+                   "the one-step observability Gramian through the sensors used this cycle (the pressure head's "
+                   "Jacobian at the forecast ensemble; 0 when none)", "0"))
+    return out

@@ -43,10 +43,11 @@ def _case(M, n, d=11, seed=0):
     return E, Y, y, R, rng
 
 
-@pytest.mark.parametrize("variant,M,missing,inflation", [
-    ("senkf", 40, (), 1.0), ("senkf", 40, (2, 7), 1.05), ("es", 40, (0,), 1.0), ("es", 40, (), 1.1),
-    ("auto", 8, (3,), 1.0), ("auto", 40, (1, 2, 3, 4, 5, 6, 7, 8, 9, 10), 1.0)])
-def test_analysis_equals_python_enkf(core_for, variant, M, missing, inflation):
+@pytest.mark.parametrize("variant,M,missing,inflation,center", [
+    ("senkf", 40, (), 1.0, False), ("senkf", 40, (2, 7), 1.05, True), ("es", 40, (0,), 1.0, False),
+    ("es", 40, (), 1.1, True), ("auto", 8, (3,), 1.0, False),
+    ("auto", 40, (1, 2, 3, 4, 5, 6, 7, 8, 9, 10), 1.0, False)])
+def test_analysis_equals_python_enkf(core_for, variant, M, missing, inflation, center):
     core = core_for(TINY)
     E, Y, y, R, rng = _case(M, 5)
     y[list(missing)] = np.nan
@@ -55,9 +56,9 @@ def test_analysis_equals_python_enkf(core_for, variant, M, missing, inflation):
     feed = Feed()
     feed.queue.append(Z)
     enkf = EnKF(variant={"auto": Variant.AUTO, "senkf": Variant.SENKF, "es": Variant.ES_ENKF}[variant],
-                inflation=inflation, dtype=np.float64)
+                inflation=inflation, dtype=np.float64, center_perturbations=center)
     ref, info = enkf.analysis(E, y, Observation(lambda _: Y, 11, R), feed)
-    got, d_used, v_used = core.analysis(E, Y, y, R, Z, variant, inflation)
+    got, d_used, v_used = core.analysis(E, Y, y, R, Z, variant, inflation, center)
     assert d_used == info.d_used == du
     assert v_used == {Variant.SENKF: 1, Variant.ES_ENKF: 2}[info.variant]
     assert np.abs(ref - E).max() > 1e-3  # the analysis moved the ensemble
@@ -80,15 +81,17 @@ def _python_with_c_normals(core, model, settings, seed):
     return est
 
 
-@pytest.mark.parametrize("folder,variant,model_error", [(TINY, "auto", True), (TINY, "es", False),
-                                                       (SHIPPED, "auto", True)], ids=["tiny", "tiny-es", "shipped"])
-def test_session_equals_online_estimator(core_for, folder, variant, model_error):
+@pytest.mark.parametrize("folder,variant,model_error,center", [(TINY, "auto", True, False), (TINY, "es", False, True),
+                                                              (SHIPPED, "auto", True, False)],
+                         ids=["tiny", "tiny-es-centred", "shipped"])
+def test_session_equals_online_estimator(core_for, folder, variant, model_error, center):
     core, model = core_for(folder), load_model(folder)
     M, seed = 30, 11
     settings = EstimatorSettings(ensemble_size=M, variant=variant, seed=seed, model_error=model_error,
-                                 inflation=1.02)
+                                 inflation=1.02, center_perturbations=center)
     py = _python_with_c_normals(core, model, settings, seed)
-    c = core.session(ensemble_size=M, variant=variant, seed=seed, model_error=model_error, inflation=1.02)
+    c = core.session(ensemble_size=M, variant=variant, seed=seed, model_error=model_error, inflation=1.02,
+                     center_perturbations=center)
     np.testing.assert_allclose(c.E, py.E, rtol=0, atol=1e-14)
     rng = np.random.default_rng(5)
     cp0 = py.summary()["Cp"][0]

@@ -19,6 +19,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from estimator_fmu.native.variables import variables
+from latentgust_contract.signals import ESTIMATOR_BY_NAME, default
 from orchestration.fmi import FMU, FMUCallError
 
 from .conftest import ROOT, TINY
@@ -66,6 +67,32 @@ def test_model_description(fmu):
     for v in variables():  # the value references the C uses are the XML's
         assert re.search(rf"#define {v.macro} {v.vr}u /\* {v.type} ", header), v
         assert vs[v.name].valueReference == v.vr
+    table = ESTIMATOR_BY_NAME  # names, types, units and defaults are the Python FMU's signal table's
+    for v in variables():
+        row = table.get(v.name.split("[")[0])
+        if row is not None:
+            assert (v.type, v.causality) == (row.type, row.causality), v
+
+
+def test_parameter_defaults_are_the_tables(fmu):
+    """What the C starts from (read back before initialisation) is the model description's start."""
+    md = read_model_description(str(fmu))
+    with FMU(fmu, "defaults") as e:
+        e.call("setupExperiment", None, 0.0)
+        e.call("enterInitializationMode")
+        for v in md.modelVariables:
+            if v.causality != "parameter":
+                continue
+            if v.type == "Real":
+                got = e.real([v.name])[0]
+            elif v.type == "Integer":
+                got = e.integer([v.name])[0]
+            elif v.type == "Boolean":
+                got = e.call("getBoolean", [v.valueReference])[0]
+            else:
+                got = e.string(v.name)
+            want = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true", "String": str}[v.type](v.start)
+            assert got == want and got == default(v.name), v.name
 
 
 def test_links_only_libc_and_libm(fmu, tmp_path):

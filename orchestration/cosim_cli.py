@@ -30,6 +30,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slices", choices=["none", "1", "3"], default="none",
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")
+    p.add_argument("--estimator", choices=["python", "native"], default="python",
+                   help="estimator FMU: python (LatentGustEstimator, the default) or native (LatentGustEstimatorC: "
+                        "C, pressure only, the model compiled in; docs/native-estimator.md)")
     add_flags(p)  # the estimator's: --ensemble, --seed, --noise-variance, --model-error, … (the signal table)
     p.add_argument("--out", type=Path, default=Path("results/run"), help="output stem: .mcap, .png, .nc")
     p.set_defaults(func=cmd_cosim)
@@ -46,7 +49,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
               "weights.safetensors there). Train and export it first (issue 13: the CPU model goes to "
               "models/latentgust-cpu-v2/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
         return 2
-    fmus = {n: args.fmus / f"{n}.fmu" for n in ("LatentGustSolver", "LatentGustEstimator")}
+    est_id = "LatentGustEstimatorC" if args.estimator == "native" else "LatentGustEstimator"
+    fmus = {n: args.fmus / f"{n}.fmu" for n in ("LatentGustSolver", est_id)}
     missing = [str(p) for p in fmus.values() if not p.is_file()]
     if missing:
         print(f"latentgust cosim: error: FMU(s) {missing} not built: run `make fmus`", file=sys.stderr)
@@ -65,7 +69,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
             print(f"\r  step {k}/{n}", end="" if k < n else "\n", flush=True)
 
     try:
-        res = run(fmus["LatentGustSolver"], fmus["LatentGustEstimator"], case, model_path=args.model, recorder=rec,
+        res = run(fmus["LatentGustSolver"], fmus[est_id], case, model_path=args.model, recorder=rec,
                   progress=progress)
     except CosimError as err:
         print(f"latentgust cosim: error: {err}", file=sys.stderr)

@@ -34,7 +34,7 @@ from latentgust_contract.case import CosimCase
 from latentgust_contract.signals import CP, CP_EST, EST, HEALTH, LOADS, N_SENSORS, case_parameters, names
 from latentgust_contract.signals import SOLVER as _SOLVER
 
-from .errors import ModelCardMismatchError, ModelNotFoundError
+from .errors import CosimError, ModelCardMismatchError, ModelNotFoundError
 from .fmi import FMU
 from .sensors import PivSensor, SensorChain
 from .slices import check_slices, estimator_parameter, resolve, solver_slice_x, variable_names
@@ -127,6 +127,33 @@ def estimator_parameters(case: CosimCase, model_path, files: dict, slice_xs) -> 
             "slices": estimator_parameter(slice_xs)}
 
 
+#: start values a pressure-only estimator without files or a model path (the native C unit) does not declare
+PYTHON_ONLY = ("model_path", "vorticity_file", "vorticity_std_file", "vorticity_every", "piv_file", "slices",
+               "noise_variance_vorticity")
+
+
+def supported_parameters(est: FMU, params: dict, case: CosimCase) -> dict:
+    """``params`` less the :data:`PYTHON_ONLY` ones ``est`` does not declare (the native estimator:
+    pressure only, its model compiled in)."""
+    lacking = [k for k in params if k not in est.vars]
+    if lacking and ([k for k in lacking if k not in PYTHON_ONLY] or case.slices not in (0, ()) or case.piv != "none"):
+        raise CosimError(f"{est.path.name} lacks the parameters {lacking}: it assimilates the pressure only (no "
+                         "slices, no PIV)")
+    return {k: v for k, v in params.items() if k in est.vars}
+
+
+def check_compiled_model(est: FMU, digest: str, model_path) -> None:
+    """An estimator without ``model_path`` (its model compiled in) must have been built for ``model_path``."""
+    if model_path is None or "model_path" in est.vars:
+        return
+    import hashlib
+
+    want = hashlib.sha256((Path(model_path) / "card.json").read_bytes()).hexdigest()[:16]
+    if digest != want:
+        raise CosimError(f"{est.path.name} was built for the card {digest}, not {model_path} ({want}): rebuild it "
+                         f"(python -m orchestration.fmubuild --model {model_path})")
+
+
 def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCase,
         model_path: str | Path | None = None, recorder: Recorder | None = None, workdir: str | Path | None = None,
         progress=None, *, slices=None) -> CosimResult:
@@ -154,8 +181,9 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
     solver = None
     ok = False
     try:
-        est.initialize(estimator_parameters(case, model_path, files, slice_xs))
+        est.initialize(supported_parameters(est, estimator_parameters(case, model_path, files, slice_xs), case))
         card, digest = CardSummary.from_json(est.string("card_summary")), est.string("card_digest")
+        check_compiled_model(est, digest, model_path)
         h = float(est.real(["model_dt"])[0])
         solver = FMU(solver_fmu, "solver") if isinstance(solver_fmu, str | Path) else solver_fmu
         timings["estimator_ready"] = time.perf_counter()

@@ -135,3 +135,22 @@ def test_gramian_rank_equals_observability(core_for):
         ranks.append(r)
     assert len(set(ranks)) > 1  # the sensors used change it
     assert core.gramian_rank(E, np.full(11, np.nan), R) == 0
+
+
+@pytest.mark.slow  # 250 cycles at M = 200 in both paths: ≈ 10 s
+def test_a_whole_run_stays_equal(core_for):
+    """Fed the same normals, the C run stays on the Python run for a case's 250 cycles (2.7e-15 on
+    the test case 0020): any difference between the two FMUs is the generator's, not the filter's."""
+    core, model = core_for(SHIPPED), load_model(SHIPPED)
+    M, seed = 200, 4
+    py = _python_with_c_normals(core, model, EstimatorSettings(ensemble_size=M, seed=seed), seed)
+    c = core.session(ensemble_size=M, seed=seed)
+    cp0 = py.summary()["Cp"][0]
+    rng = np.random.default_rng(0)
+    for k in range(1, 251):
+        y = cp0 + 0.3 * np.sin(0.05 * k + np.arange(11)) + 0.01 * rng.standard_normal(11)
+        py.rng.queue += [core.normals(seed, k, 1, M * model.n).reshape(M, model.n),
+                         core.normals(seed, k, 2, M * 11).reshape(M, 11)]
+        py.step(y)
+        c.step(y)
+    np.testing.assert_allclose(c.E, py.E, rtol=0, atol=1e-9 * np.abs(py.E).max())

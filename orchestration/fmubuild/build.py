@@ -218,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", type=Path, default=None,
                     help="model artifact bundled into the estimator FMU (default: none; the FMU then needs "
                          "its model_path parameter)")
-    ap.add_argument("--only", choices=["solver", "estimator", "sensor"])
+    ap.add_argument("--only", choices=["solver", "estimator", "sensor", "native"],
+                    help="build one FMU (native: LatentGustEstimatorC, C; needs --model and is built with it)")
     args = ap.parse_args(argv)
     specs = {"solver": SOLVER, "estimator": ESTIMATOR}
     built = {}
@@ -230,6 +231,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.only in (None, "sensor"):  # the native sensor unit (orchestration/sensor_fmu/)
             built["sensor"] = build_sensor_fmu(args.out)
             print(f"built {built['sensor']}")
+        if args.only == "native" or (args.only is None and args.model is not None):  # the C estimator
+            from .native import build_native_fmu
+
+            if args.model is None:
+                raise BuildError("--only native needs --model (the native estimator compiles the model in)")
+            print(f"built {build_native_fmu(args.model, args.out)}")
         from orchestration.crosscheck import build_cross_check
 
         for d in build_cross_check(args.out / "cross-check", built):

@@ -6,7 +6,7 @@ STAMP    := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 
-.PHONY: setup run fmus figures test test-fast test-slow bench data data-fixed train train-fixed lint clean
+.PHONY: setup run fmus figures test test-fast test-slow bench data data-fixed train train-v3 train-fixed lint clean
 
 #: the shipped model `make run` co-simulates with (issue 13 writes it)
 MODEL    ?= models/latentgust-cpu-v2
@@ -63,6 +63,12 @@ data-fixed: setup
 train: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu --out models/latentgust-cpu-v2 \
 	  --note "$(TRAIN_NOTE)"
+
+# issue 24's candidate (POD decoder family, docs/training.md); `make run MODEL=models/latentgust-cpu-v3`
+TRAIN_NOTE_V3 = v3 (issue 24): POD-DL-ROM decoder family (150 POD modes of the train split, MLPs to and from the latent), windows of 25 snapshots per step, cosine learning rate; replaces the conv decoder of latentgust-cpu-v2 (decoder floor 0.509 on the test split)
+train-v3: setup
+	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu-v3 --out models/latentgust-cpu-v3 \
+	  --note "$(TRAIN_NOTE_V3)"
 
 train-fixed: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/fixed-alpha --config fixed-alpha --out models/latentgust-fixed-alpha-v1

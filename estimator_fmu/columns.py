@@ -11,7 +11,9 @@ Supported layers (what :func:`estimator_fmu.networks.build_vorticity_decoder` bu
 element-wise activations before ``Unflatten``; after it 3 × 3 stride-1 Conv2d with padding 1,
 element-wise activations, nearest Upsample (size or integer scale), PixelShuffle, CropTo and
 bilinear Upsample (align_corners False). Anything else is refused at construction
-(:class:`ConfigError`), so a new architecture cannot silently decode the wrong numbers.
+(:class:`ConfigError`), so a new architecture cannot silently decode the wrong numbers. A
+decoder with a ``decode_columns(xi, columns)`` method (the POD family,
+:class:`estimator_fmu.networks.PODDecoder`) decodes the columns itself.
 """
 
 from __future__ import annotations
@@ -56,6 +58,10 @@ class ColumnDecoder:
     ``self(xi)`` → (B, ny, k) in the decoder's (normalised) units, column order as given."""
 
     def __init__(self, decoder: nn.Module, columns, field_shape: tuple[int, int]):
+        self._direct = None
+        if hasattr(decoder, "decode_columns"):  # a POD decoder: columns of the basis, no receptive field
+            self._init_direct(decoder, columns, field_shape)
+            return
         layers = _flat(decoder)
         cut = [i for i, m in enumerate(layers) if isinstance(m, nn.Unflatten)]
         if len(cut) != 1:
@@ -85,6 +91,18 @@ class ColumnDecoder:
             raise ConfigError("field_shape", self.field_shape, f"the decoder's output {tuple(x.shape[1:])}")
         # one plan per column: the window [a, b) needed at each layer's input, backward from the output
         self._plans = [self._plan(c) for c in self.columns]
+
+    def _init_direct(self, decoder, columns, field_shape) -> None:
+        self.field_shape = tuple(int(v) for v in field_shape)
+        if tuple(decoder.field_shape) != self.field_shape:
+            raise ConfigError("field_shape", self.field_shape, f"the decoder's output {tuple(decoder.field_shape)}")
+        cols = [int(c) for c in np.atleast_1d(columns)]
+        if not cols or any(not 0 <= c < self.field_shape[1] for c in cols):
+            raise ConfigError("columns", cols, f"crop column indices in [0, {self.field_shape[1]})")
+        self.columns = tuple(cols)
+        p = next(decoder.parameters())
+        self.dtype, self.device = p.dtype, p.device
+        self._direct = decoder
 
     @staticmethod
     def _check(m: nn.Module) -> None:
@@ -130,6 +148,8 @@ class ColumnDecoder:
     @torch.no_grad()
     def __call__(self, xi) -> torch.Tensor:
         xi = torch.as_tensor(xi, dtype=self.dtype, device=self.device)
+        if self._direct is not None:
+            return self._direct.decode_columns(xi, self.columns)
         z = self.head(xi)
         outs = [self._run(z, plan) for plan in self._plans]
         return torch.cat(outs, dim=-1)[:, 0]
@@ -164,5 +184,7 @@ class ColumnDecoder:
 
     def width(self) -> int:
         """Columns computed at the widest stage, summed over the columns (the cost measure)."""
+        if self._direct is not None:
+            return len(self.columns)
         return int(sum(max(b - a for (a, b), _ in plan) for plan in self._plans))
 

@@ -108,6 +108,11 @@ PAPER_ARCHITECTURE: dict = {
 }
 
 
+#: decoder families: "conv" (the Table A.1 autoencoder) or "pod" (POD-DL-ROM: MLPs between the latent
+#: state and the coefficients of a POD basis stored with the weights; keys ``family``, ``pod_modes``)
+FAMILIES = ("conv", "pod")
+
+
 def stage_sizes(arch: dict) -> list[tuple[int, int]]:
     """(h, w) of each encoder stage: the field over ``first_stride``, then each pooling (ceil,
     so any field shape works; Table A.1's 120 × 240 gives 120×240, 60×120, 30×60, 6×12)."""
@@ -140,6 +145,14 @@ def check_architecture(arch: dict) -> dict:
     if int(arch["first_stride"]) < 1 or int(arch["latent_dim"]) < 1:
         raise ConfigError("architecture", (arch["first_stride"], arch["latent_dim"]),
                           "first_stride ≥ 1 and latent_dim ≥ 1")
+    family = arch.get("family", "conv")  # optional key: cards before the POD variant lack it
+    if family not in FAMILIES:
+        raise ConfigError("architecture.family", family, f"one of {FAMILIES}")
+    if family == "pod":
+        m = arch.get("pod_modes")
+        ny, nx = (int(v) for v in arch["field_shape"])
+        if not (isinstance(m, int) and not isinstance(m, bool) and 1 <= m <= ny * nx):
+            raise ConfigError("architecture.pod_modes", m, f"an integer in [1, {ny * nx}] (the POD basis size)")
     return arch
 
 
@@ -257,6 +270,99 @@ class CropTo(nn.Module):
         return x[..., : self.shape[0], : self.shape[1]]
 
 
+class PODDecoder(nn.Module):
+    """POD-DL-ROM decoder (Fresca & Manzoni, CMAME 2022): ξ (B, n) → MLP → normalised POD
+    coefficients q̃ (B, N) → ω_n = μ + (s ⊙ q̃) V, shape (B, 1, ny, nx).
+
+    Buffers (saved with the weights): ``mean`` μ (P,), ``modes`` V (N, P) with orthonormal rows,
+    ``scale`` s (N,) the coefficients' standard deviations over the training split; P = ny · nx.
+    Until :func:`set_pod_basis` fills them, V holds the first N unit vectors and μ = 0, s = 1."""
+
+    def __init__(self, arch: dict):
+        super().__init__()
+        check_architecture(arch)
+        self.field_shape = tuple(int(v) for v in arch["field_shape"])
+        N, P = int(arch["pod_modes"]), self.field_shape[0] * self.field_shape[1]
+        self.mlp = mlp([int(arch["latent_dim"]), *arch["decoder_dense"], N])
+        self.register_buffer("mean", torch.zeros(P))
+        self.register_buffer("modes", torch.eye(N, P))
+        self.register_buffer("scale", torch.ones(N))
+
+    def coefficients(self, xi: torch.Tensor) -> torch.Tensor:
+        """Normalised coefficients q̃ (B, N) of the decoded field."""
+        return self.mlp(xi)
+
+    def forward(self, xi: torch.Tensor) -> torch.Tensor:
+        q = self.mlp(xi) * self.scale
+        return torch.addmm(self.mean, q, self.modes).reshape(-1, 1, *self.field_shape)
+
+    def project(self, omega: torch.Tensor) -> torch.Tensor:
+        """ω_n (B, 1, ny, nx) or (B, ny, nx) → its normalised coefficients q̃ = V(ω − μ) / s."""
+        flat = omega.reshape(omega.shape[0], -1)
+        return ((flat - self.mean) @ self.modes.T) / self.scale
+
+    def coefficient_mse(self, xi: torch.Tensor, q: torch.Tensor, residual: torch.Tensor) -> torch.Tensor:
+        """mean over snapshots and nodes of (ω̂ − ω)², from the target's normalised coefficients
+        ``q`` (B, N) and its squared projection residual ``residual`` (B,) = ‖ω − μ − (s ⊙ q) V‖²:
+        with orthonormal V the field error is the coefficient error plus the residual."""
+        d = (self.mlp(xi) - q) * self.scale
+        return (torch.sum(d ** 2) + torch.sum(residual)) / (q.shape[0] * self.mean.shape[0])
+
+    def decode_columns(self, xi: torch.Tensor, columns) -> torch.Tensor:
+        """(B, ny, k): the decoded field on crop columns ``columns`` only (what the slices observe)."""
+        ny, nx = self.field_shape
+        idx = (torch.arange(ny, device=self.modes.device)[:, None] * nx
+               + torch.as_tensor(list(columns), device=self.modes.device)[None, :]).reshape(-1)
+        q = self.mlp(xi) * self.scale
+        return torch.addmm(self.mean[idx], q, self.modes[:, idx]).reshape(xi.shape[0], ny, len(columns))
+
+
+class PODEncoder(nn.Module):
+    """(ω_n, kin) → ξ for the POD family: project on the decoder's basis (q̃, no parameters of
+    its own: it reads ``basis``'s buffers, so the basis is stored once), concatenate the
+    kinematics branch, dense layers ``encoder_dense`` to ξ (linear output)."""
+
+    def __init__(self, arch: dict, basis: PODDecoder):
+        super().__init__()
+        self.field_shape = tuple(int(v) for v in arch["field_shape"])
+        self.kinematics = bool(arch["kinematics"])
+        self.__dict__["_basis"] = basis  # a reference, not a submodule: its buffers are the decoder's
+        n_cat = int(arch["pod_modes"])
+        if self.kinematics:
+            self.kin = mlp([2, *arch["kinematics_layers"]])
+            self.kin.append(nn.Tanh())
+            n_cat += arch["kinematics_layers"][-1]
+        else:
+            self.kin = None
+        self.head = mlp([n_cat, *arch["encoder_dense"], int(arch["latent_dim"])])
+
+    def from_coefficients(self, q: torch.Tensor, kin: torch.Tensor | None = None) -> torch.Tensor:
+        z = q
+        if self.kinematics:
+            if kin is None or kin.ndim != 2 or kin.shape[1] != 2 or kin.shape[0] != q.shape[0]:
+                raise ConfigError("kin", None if kin is None else tuple(kin.shape),
+                                  f"(B, 2) scaled α̃, α̃̇ for B = {q.shape[0]}")
+            z = torch.cat([q, self.kin(kin)], dim=1)
+        return self.head(z)
+
+    def forward(self, omega: torch.Tensor, kin: torch.Tensor | None = None) -> torch.Tensor:
+        if omega.ndim != 4 or tuple(omega.shape[2:]) != self.field_shape or omega.shape[1] != 1:
+            raise ConfigError("omega", tuple(omega.shape), f"(B, 1, {self.field_shape[0]}, "
+                                                            f"{self.field_shape[1]})")
+        return self.from_coefficients(self._basis.project(omega), kin)
+
+
+def set_pod_basis(decoder: PODDecoder, mean, modes, scale) -> None:
+    """Fill a :class:`PODDecoder`'s basis in place (the encoder sees it through its reference)."""
+    with torch.no_grad():
+        for name, v in (("mean", mean), ("modes", modes), ("scale", scale)):
+            buf = getattr(decoder, name)
+            v = torch.as_tensor(v, dtype=buf.dtype)
+            if tuple(v.shape) != tuple(buf.shape):
+                raise ConfigError(f"pod {name}", tuple(v.shape), f"{tuple(buf.shape)}")
+            buf.copy_(v)
+
+
 def build_networks(arch: dict, seed: int | None = None) -> dict[str, nn.Module]:
     """All networks of a model, Xavier-initialised (seeded without touching the global RNG
     when ``seed`` is given): encoder, decoder (vorticity), loads, f_inv, forecast rhs."""
@@ -264,9 +370,15 @@ def build_networks(arch: dict, seed: int | None = None) -> dict[str, nn.Module]:
     n = int(arch["latent_dim"])
 
     def make() -> dict[str, nn.Module]:
+        if arch.get("family", "conv") == "pod":
+            dec = xavier_init_(PODDecoder(arch))
+            enc, dec = xavier_init_(PODEncoder(arch, dec)), dec
+        else:
+            enc = xavier_init_(Encoder(arch))
+            dec = xavier_init_(build_vorticity_decoder(arch))
         return {
-            "encoder": xavier_init_(Encoder(arch)),
-            "decoder": xavier_init_(build_vorticity_decoder(arch)),
+            "encoder": enc,
+            "decoder": dec,
             "loads": xavier_init_(mlp([n, *arch["loads_layers"], N_LOADS])),
             "f_inv": xavier_init_(mlp([int(arch["n_sensors"]), *arch["f_inv_layers"], n])),
             "rhs": xavier_init_(mlp([n, *arch["forecast_layers"], n])),

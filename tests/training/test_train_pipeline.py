@@ -23,7 +23,9 @@ from training.train.pipeline import train, work_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURE = ROOT / "tests" / "fixtures" / "model-tiny"
-TINY = CONFIGS["tiny"].replace(ae_epochs=5, fc_epochs=10, fc_lr=3e-3)
+# windows of consecutive snapshots and a cosine schedule: kill-and-resume must reproduce both
+TINY = CONFIGS["tiny"].replace(ae_epochs=5, fc_epochs=10, fc_lr=3e-3, ae_window=8, ae_batch_windows=3,
+                               ae_schedule="cosine", ae_warmup=0.1, ae_lr_floor=0.1)
 
 
 @pytest.fixture(scope="module")
@@ -130,9 +132,30 @@ def test_paper_config_trains_on_cuda():
 
 def test_a_model_without_the_kinematics_branch_trains_and_loads(dataset, tmp_path):
     arch = dict(TINY.architecture, kinematics=False, latent_dim=3)
-    out = train(dataset, TINY.replace(name="fixed-tiny", architecture=arch, ae_epochs=2, fc_epochs=2),
+    out = train(dataset, TINY.replace(name="fixed-tiny", architecture=arch, ae_epochs=2, fc_epochs=2,
+                                      ae_window=None, ae_schedule="constant"),  # whole cases (v2)
                 tmp_path / "m", progress=False)
     m = load_model(out)
     assert m.encoder.kin is None and m.n == 3
     xi = m.encoder(torch.zeros(2, 1, *m.field_shape), None)
     assert xi.shape == (2, 3)
+
+
+def test_the_pod_variant_trains_end_to_end_and_loads(dataset, tmp_path):
+    from training.train.pod import projection_error
+
+    arch = dict(TINY.architecture, family="pod", pod_modes=8, encoder_dense=[16], decoder_dense=[16])
+    out = train(dataset, TINY.replace(name="pod-tiny", architecture=arch, ae_epochs=3, fc_epochs=2),
+                tmp_path / "m", progress=False)
+    m = load_model(out)
+    h = m.card["training"]["history"]["autoencoder"]
+    assert h[-1]["val"] < h[0]["val"]
+    basis = torch.load(work_dir(out) / "pod_basis.pt", weights_only=True)
+    assert torch.equal(basis["modes"], m.decoder.modes)  # the run's basis is the model's
+    info = m.card["training"]["pod_basis"]
+    assert info["n_modes"] == 8 and 0 < info["energy_fraction"] <= 1
+    # the decoder cannot beat its own basis: ε ≥ the projection error of the same test cases
+    from training.train.data import prepare
+    prep = prepare(dataset)
+    floor = projection_error(basis, [prep.tensors[c]["vorticity"] for c in m.card["split"]["test"]], [8])[8]
+    assert m.card["metrics"]["test"]["epsilon_mean"] >= floor > 0

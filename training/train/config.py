@@ -35,6 +35,11 @@ class TrainConfig:
     ae_lr: float = 1e-3
     ae_patience: int = 50
     ae_weights: dict = field(default_factory=lambda: dict(AE_WEIGHTS))
+    ae_window: int | None = None  # snapshots per window (None: one batch = one whole case, v2)
+    ae_batch_windows: int = 1  # windows per optimizer step (with ae_window)
+    ae_schedule: str = "constant"  # learning rate over the stage: constant | cosine
+    ae_warmup: float = 0.0  # cosine: fraction of the stage's steps with a linear warm-up
+    ae_lr_floor: float = 0.0  # cosine: final learning rate as a fraction of ae_lr
     # forecast
     fc_epochs: int = 2000
     fc_lr: float = 1e-3
@@ -72,6 +77,15 @@ class TrainConfig:
             raise TrainConfigError("integrator", self.integrator, "'rk4' or 'euler'")
         if self.device not in ("auto", "cpu", "cuda"):
             raise TrainConfigError("device", self.device, "auto | cpu | cuda")
+        if self.ae_window is not None and not (isinstance(self.ae_window, int) and self.ae_window >= 3):
+            raise TrainConfigError("ae_window", self.ae_window, "None or an integer ≥ 3 (the temporal term)")
+        if not (isinstance(self.ae_batch_windows, int) and self.ae_batch_windows >= 1):
+            raise TrainConfigError("ae_batch_windows", self.ae_batch_windows, "an integer ≥ 1")
+        if self.ae_schedule not in ("constant", "cosine"):
+            raise TrainConfigError("ae_schedule", self.ae_schedule, "'constant' or 'cosine'")
+        if not (0.0 <= self.ae_warmup < 1.0 and 0.0 <= self.ae_lr_floor <= 1.0):
+            raise TrainConfigError("ae_warmup/ae_lr_floor", (self.ae_warmup, self.ae_lr_floor),
+                                   "0 ≤ ae_warmup < 1 and 0 ≤ ae_lr_floor ≤ 1")
         if self.fc_window is not None and self.fc_window < 3:
             raise TrainConfigError("fc_window", self.fc_window, "None or ≥ 3")
         if set(self.ae_weights) != set(AE_WEIGHTS):
@@ -133,6 +147,18 @@ CPU_REDUCTIONS = (
     "120 x 240 (paper: conv 32, 32 and conv 1 at full resolution)",
 )
 
+#: The POD-DL-ROM variant (issue 24): POD basis of 150 modes (17 MB of float32 at 120 × 240), MLPs
+#: between its normalised coefficients and ξ; trains in coefficient space on one thread.
+POD_NETWORK = _arch(**{**CPU_NETWORK, "family": "pod", "pod_modes": 150, "encoder_dense": [256, 256],
+                       "decoder_dense": [256, 256]})
+POD_REDUCTIONS = (
+    "decoder: POD-DL-ROM (Fresca & Manzoni 2022) instead of Table A.1's convolutions: omega_n = mean + "
+    "150 POD modes of the train split (mean-centred) with coefficients from an MLP 10 -> 256 -> 256 -> 150; "
+    "encoder: projection on the same modes, then with the kinematics branch an MLP 150+64 -> 256 -> 256 -> 10",
+    "150 modes: the 20 MB model budget (each mode is 115 kB of float32); the projection alone sets the "
+    "floor of epsilon (docs/training.md)",
+)
+
 CONFIGS: dict[str, TrainConfig] = {
     # Table A.1 exactly; meant for a GPU (≈ 27 min per epoch on 2 CPU cores).
     "paper": TrainConfig(name="paper"),
@@ -145,6 +171,28 @@ CONFIGS: dict[str, TrainConfig] = {
         reductions=CPU_REDUCTIONS + (
             "autoencoder epochs 50 (patience 15), forecast epochs 300 (patience 50): the 2-hour "
             "budget on 2 cores (docs/training.md)",),
+    ),
+    # Issue 24: the POD variant with windows of 25 snapshots and a cosine schedule.
+    "pod": TrainConfig(
+        name="pod",
+        architecture=dict(POD_NETWORK),
+        ae_epochs=400, ae_patience=400, ae_lr=2e-3, ae_window=25, ae_batch_windows=8,
+        ae_schedule="cosine", ae_warmup=0.02, ae_lr_floor=0.01,
+        fc_epochs=300, fc_patience=50, checkpoint_interval_s=300.0, threads=1,
+        reductions=POD_REDUCTIONS + (
+            "autoencoder 400 epochs of 97 steps (8 windows of 25 snapshots each), cosine learning rate "
+            "2e-3 -> 2e-5; forecast 300 epochs (patience 50)",),
+    ),
+    # The v3 candidate (issue 24): the pod config at full budget (`make train-v3`, ≈ 1 h on 2 cores).
+    "cpu-v3": TrainConfig(
+        name="cpu-v3",
+        architecture=dict(POD_NETWORK),
+        ae_epochs=1000, ae_patience=1000, ae_lr=2e-3, ae_window=25, ae_batch_windows=8,
+        ae_schedule="cosine", ae_warmup=0.02, ae_lr_floor=0.01,
+        fc_epochs=300, fc_patience=50, checkpoint_interval_s=300.0, threads=1,
+        reductions=POD_REDUCTIONS + (
+            "autoencoder 1000 epochs of 97 steps (8 windows of 25 snapshots each), cosine learning rate "
+            "2e-3 -> 2e-5, best validation epoch kept; forecast 300 epochs (patience 50)",),
     ),
     # Unit tests: seconds on a small grid.
     "tiny": TrainConfig(

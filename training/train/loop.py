@@ -2,7 +2,10 @@
 validation loss, wall-clock checkpoints, resume, tqdm bar and a JSON-lines log.
 
 Batch order of epoch e of stage s is ``default_rng([seed, s, e]).permutation`` — a function of
-the counters only, so a resumed run draws exactly what the uninterrupted one would have.
+the counters only, so a resumed run draws exactly what the uninterrupted one would have. A stage
+with a ``plan`` (the autoencoder's window sampler) draws its batches from that same generator,
+and a learning-rate ``lr_factor`` is a function of the global step (epoch · steps + step): the
+checkpoint's counters fix both, so there is no sampler or scheduler state to store.
 """
 
 from __future__ import annotations
@@ -36,6 +39,19 @@ class Stage:
     epochs: int
     patience: int
     batch_size: int = 1  # items per batch (the permutation is chunked)
+    #: the epoch's batches from its generator (None: the permutation of n_batches, chunked);
+    #: must return the same number of batches every epoch (the schedule counts steps)
+    plan: Callable[[np.random.Generator], list[list]] | None = None
+    #: learning rate = base · lr_factor(global step, total steps); None: constant
+    lr_factor: Callable[[int, int], float] | None = None
+
+    def batches(self, epoch: int, seed: int) -> list[list]:
+        rng = np.random.default_rng([seed, self.index, epoch])
+        if self.plan is not None:
+            return self.plan(rng)
+        order = rng.permutation(self.n_batches)
+        n_chunks = -(-self.n_batches // self.batch_size)
+        return [order[i * self.batch_size:(i + 1) * self.batch_size].tolist() for i in range(n_chunks)]
 
 
 def _states(modules: dict[str, nn.Module]) -> dict:
@@ -109,16 +125,24 @@ def run_stage(stage: Stage, ckpt: Path, *, seed: int, digest: str, interval_s: f
     if progress:
         from tqdm.auto import tqdm
         bar = tqdm(total=stage.epochs, initial=epoch, desc=stage.name, unit="epoch")
-    n_chunks = -(-stage.n_batches // stage.batch_size)
+    n_chunks = len(stage.batches(0, seed))
+    base_lr = [g.get("initial_lr", g["lr"]) for g in stage.optimizer.param_groups]
+    for g, lr in zip(stage.optimizer.param_groups, base_lr, strict=True):
+        g["initial_lr"] = lr
     stopped = False
     try:
         while epoch < stage.epochs and not stopped:
-            order = np.random.default_rng([seed, stage.index, epoch]).permutation(stage.n_batches)
-            chunks = [order[i * stage.batch_size:(i + 1) * stage.batch_size].tolist()
-                      for i in range(n_chunks)]
+            chunks = stage.batches(epoch, seed)
+            if len(chunks) != n_chunks:
+                raise ValueError(f"stage {stage.name}: epoch {epoch} has {len(chunks)} batches, "
+                                 f"epoch 0 had {n_chunks}")
             for m in stage.modules.values():
                 m.train()
             while step < n_chunks:
+                if stage.lr_factor is not None:
+                    f = stage.lr_factor(epoch * n_chunks + step, stage.epochs * n_chunks)
+                    for g, lr in zip(stage.optimizer.param_groups, base_lr, strict=True):
+                        g["lr"] = lr * f
                 stage.optimizer.zero_grad(set_to_none=True)
                 loss, terms = stage.batch_loss(chunks[step])
                 loss.backward()
@@ -136,7 +160,8 @@ def run_stage(stage: Stage, ckpt: Path, *, seed: int, digest: str, interval_s: f
                 val, val_terms = stage.val_loss()
             train = {k: v / n_chunks for k, v in sums.items()}
             rec = {"stage": stage.name, "epoch": epoch + 1, "train": train, "val": val,
-                   "val_terms": val_terms, "time_s": round(t_used + time.monotonic() - t0, 3)}
+                   "val_terms": val_terms, "time_s": round(t_used + time.monotonic() - t0, 3),
+                   "lr": float(stage.optimizer.param_groups[0]["lr"])}
             history.append({"epoch": epoch + 1, "train": train["loss"], "val": val})
             if val < best:
                 best, best_states, bad = val, _states(stage.modules), 0

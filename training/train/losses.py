@@ -20,10 +20,11 @@ def mse(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def temporal_smoothness(xi: torch.Tensor) -> torch.Tensor:
-    """mean over t = 1..T−2 and components of (ξ_{t+1} − 2ξ_t + ξ_{t−1})² for ξ (T, n)."""
-    if xi.shape[0] < 3:
+    """mean over t = 1..T−2 and components of (ξ_{t+1} − 2ξ_t + ξ_{t−1})² for ξ (T, n), or for
+    windows ξ (B, T, n) of consecutive snapshots (second differences within each window only)."""
+    if xi.shape[-2] < 3:
         return xi.new_zeros(())
-    d2 = xi[2:] - 2.0 * xi[1:-1] + xi[:-2]
+    d2 = xi[..., 2:, :] - 2.0 * xi[..., 1:-1, :] + xi[..., :-2, :]
     return torch.mean(d2 ** 2)
 
 
@@ -33,22 +34,34 @@ def loads_targets(batch: dict) -> torch.Tensor:
                       batch["alpha"][:, None], batch["alpha_dot"][:, None]], dim=1)
 
 
-def autoencoder_terms(nets: dict, batch: dict, kinematics: bool) -> dict[str, torch.Tensor]:
-    """Every unweighted term on one batch (a dict of normalised tensors, first dim = time)."""
-    omega = batch["vorticity"][:, None]
+def autoencoder_terms(nets: dict, batch: dict, kinematics: bool, window: int | None = None
+                      ) -> dict[str, torch.Tensor]:
+    """Every unweighted term on one batch (a dict of normalised tensors, first dim = time).
+
+    ``window``: the batch is B windows of ``window`` consecutive snapshots each, stacked (the
+    temporal term then runs within each window). A batch with ``pod_q`` (normalised POD
+    coefficients) and ``pod_residual`` (‖ω − μ − Vᵀq‖² per snapshot) instead of ``vorticity``
+    is a POD model's: the encoder reads the coefficients and the vorticity term is computed in
+    coefficient space, equal to the field's MSE because the basis is orthonormal
+    (:meth:`estimator_fmu.networks.PODDecoder.coefficient_mse`)."""
     kin = torch.stack([batch["alpha"], batch["alpha_dot"]], dim=1) if kinematics else None
-    xi = nets["encoder"](omega, kin)
-    omega_hat = nets["decoder"](xi)
+    if "pod_q" in batch:
+        xi = nets["encoder"].from_coefficients(batch["pod_q"], kin)
+        vort = nets["decoder"].coefficient_mse(xi, batch["pod_q"], batch["pod_residual"])
+    else:
+        omega = batch["vorticity"][:, None]
+        xi = nets["encoder"](omega, kin)
+        vort = mse(nets["decoder"](xi), omega)
     loads_hat = nets["loads"](xi)
     target = loads_targets(batch)
     cp_hat = loads_hat[:, LOADS_OUTPUTS["cp"]]
-    terms = {"vorticity": mse(omega_hat, omega)}
+    terms = {"vorticity": vort}
     for name, key in (("cp", "cp"), ("cl", "CL"), ("cd", "CD"), ("alpha", "alpha"),
                       ("alpha_dot", "alphadot")):
         s = LOADS_OUTPUTS[key]
         terms[name] = mse(loads_hat[:, s], target[:, s])
     terms["observability"] = mse(xi, nets["f_inv"](cp_hat))
-    terms["temporal"] = temporal_smoothness(xi)
+    terms["temporal"] = temporal_smoothness(xi if window is None else xi.reshape(-1, window, xi.shape[1]))
     return terms
 
 

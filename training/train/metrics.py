@@ -12,8 +12,9 @@ from estimator_fmu.networks import LOADS_OUTPUTS
 
 from .stages import encode_case, one_step_residuals
 
-GOALS = {"epsilon_mean": 0.10, "cp_rmse_fraction_of_range": 0.03,
-         "cl_cd_rmse_fraction_of_range": 0.03, "alpha_rmse_deg": 1.0,
+#: issue 24's goals for the v3 model (they replace issue 13's ε ≤ 0.10 and 3 % for C_L, C_D)
+GOALS = {"epsilon_mean": 0.25, "cp_rmse_fraction_of_range": 0.03,
+         "cl_cd_rmse_fraction_of_range": 0.02, "alpha_rmse_deg": 1.0,
          "rollout_final_error_below_latent_std": True}
 
 
@@ -118,12 +119,15 @@ def observation_error(validation: dict, norm: dict) -> dict:
 
 
 def goals(m: dict) -> dict:
+    """Each goal of :data:`GOALS` → met or not (keys name the goal; the report recomputes them, so an
+    older card is held to today's goals)."""
+    e, cp, lcd = GOALS["epsilon_mean"], GOALS["cp_rmse_fraction_of_range"], GOALS["cl_cd_rmse_fraction_of_range"]
     return {
-        "epsilon_mean <= 0.10": m["epsilon_mean"] <= GOALS["epsilon_mean"],
-        "cp_rmse <= 3% of range (every sensor)": max(m["cp_rmse_fraction_of_range"]) <= 0.03,
-        "cl_rmse <= 3% of range": m["cl_rmse_fraction_of_range"] <= 0.03,
-        "cd_rmse <= 3% of range": m["cd_rmse_fraction_of_range"] <= 0.03,
-        "alpha_rmse <= 1 deg": m["alpha_rmse_deg"] <= 1.0,
+        f"epsilon_mean <= {e:g}": m["epsilon_mean"] <= e,
+        f"cp_rmse <= {100 * cp:g}% of range (every sensor)": max(m["cp_rmse_fraction_of_range"]) <= cp,
+        f"cl_rmse <= {100 * lcd:g}% of range": m["cl_rmse_fraction_of_range"] <= lcd,
+        f"cd_rmse <= {100 * lcd:g}% of range": m["cd_rmse_fraction_of_range"] <= lcd,
+        f"alpha_rmse <= {GOALS['alpha_rmse_deg']:g} deg": m["alpha_rmse_deg"] <= GOALS["alpha_rmse_deg"],
         "rollout final error < latent std (every case)":
             m["rollout_final_error_max"] < m["latent_std_norm"],
     }

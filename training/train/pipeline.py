@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from estimator_fmu.artifact import TrainedModel, save_model
-from estimator_fmu.networks import NeuralODEStep, build_networks
+from estimator_fmu.networks import NeuralODEStep, build_networks, set_pod_basis
 
 from .config import TrainConfig, get_config
 from .data import prepare
@@ -82,6 +82,19 @@ def train(data: str | os.PathLike, config: str | TrainConfig, out: str | os.Path
     log = Log(work / "log.jsonl")
     nets = {k: m.to(device) for k, m in build_networks(cfg.architecture, seed=cfg.seed).items()}
     kin = bool(cfg.architecture["kinematics"])
+    pod_info = None
+    if cfg.architecture.get("family", "conv") == "pod":  # the basis first: the encoder reads it
+        from .pod import basis_for
+        t_pod = time.monotonic()
+        basis = basis_for([prep.tensors[c]["vorticity"] for c in prep.split["train"]],
+                          int(cfg.architecture["pod_modes"]), work / "pod_basis.pt", digest, cfg.seed)
+        set_pod_basis(nets["decoder"], basis["mean"], basis["modes"], basis["scale"])
+        S2 = basis["singular"].double() ** 2
+        pod_info = {"n_modes": int(S2.numel()), "n_snapshots": int(basis["n_snapshots"]),
+                    "energy_fraction": float(S2.sum() / basis["energy_total"]),
+                    "source": "train split, every snapshot, mean-centred normalised vorticity; "
+                              "seeded randomized SVD (training.train.pod)",
+                    "time_s": time.monotonic() - t_pod}
     ae = run_stage(autoencoder_stage(cfg, nets, prep, device), work / "autoencoder.pt",
                    seed=cfg.seed, digest=digest, interval_s=cfg.checkpoint_interval_s, log=log,
                    progress=progress)
@@ -113,6 +126,8 @@ def train(data: str | os.PathLike, config: str | TrainConfig, out: str | os.Path
     cpu = {k: m.to("cpu") for k, m in nets.items()}
     card = make_card(cfg, prep, ae, fc, q_info, metrics, starts, xi_eq is not None, t_data, t_q,
                      device, dt)
+    if pod_info is not None:
+        card["training"]["pod_basis"] = pod_info
     if note:
         card["note"] = str(note)
     model = TrainedModel(card=card, encoder=cpu["encoder"], decoder=cpu["decoder"],

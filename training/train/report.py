@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .metrics import GOALS
+from .metrics import GOALS, goals
 
 
 def format_report(card: dict, split: str = "test") -> str:
@@ -21,17 +21,18 @@ def format_report(card: dict, split: str = "test") -> str:
     def row(name, value, goal, ok):
         lines.append(f"{name:<44}{value:>12.4g}{goal:>14}  {'yes' if ok else 'NO'}")
 
-    g = m["goals"]
-    row("vorticity ε mean", m["epsilon_mean"], f"≤ {GOALS['epsilon_mean']}", g["epsilon_mean <= 0.10"])
+    g = list(goals(m).values())  # today's goals (metrics.GOALS), also for an older card
+    lcd = GOALS["cl_cd_rmse_fraction_of_range"]
+    row("vorticity ε mean", m["epsilon_mean"], f"≤ {GOALS['epsilon_mean']}", g[0])
     worst = max(m["cp_rmse_fraction_of_range"])
-    row("Cp RMSE / range, worst sensor", worst, "≤ 0.03", g["cp_rmse <= 3% of range (every sensor)"])
-    row("C_L RMSE / range", m["cl_rmse_fraction_of_range"], "≤ 0.03", g["cl_rmse <= 3% of range"])
-    row("C_D RMSE / range", m["cd_rmse_fraction_of_range"], "≤ 0.03", g["cd_rmse <= 3% of range"])
-    row("α RMSE [deg]", m["alpha_rmse_deg"], "≤ 1", g["alpha_rmse <= 1 deg"])
+    row("Cp RMSE / range, worst sensor", worst, f"≤ {GOALS['cp_rmse_fraction_of_range']}", g[1])
+    row("C_L RMSE / range", m["cl_rmse_fraction_of_range"], f"≤ {lcd}", g[2])
+    row("C_D RMSE / range", m["cd_rmse_fraction_of_range"], f"≤ {lcd}", g[3])
+    row("α RMSE [deg]", m["alpha_rmse_deg"], f"≤ {GOALS['alpha_rmse_deg']:g}", g[4])
     lines.append(f"{'α̇ RMSE':<44}{m['alpha_dot_rmse']:>12.4g}")
     lines.append(f"{'forecast one-step latent RMSE':<44}{m['forecast_one_step_rmse']:>12.4g}")
     row("rollout final latent error, worst case", m["rollout_final_error_max"],
-        f"< {m['latent_std_norm']:.3g}", g["rollout final error < latent std (every case)"])
+        f"< {m['latent_std_norm']:.3g}", g[5])
     lines += ["", "per case ε: " + ", ".join(f"{k} {v:.3f}" for k, v in m["epsilon_per_case"].items()),
               "Cp RMSE per sensor: " + ", ".join(f"{v:.3g}" for v in m["cp_rmse"])]
     return "\n".join(lines)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 import torch
 
@@ -17,19 +20,66 @@ def _to(batch: dict[str, torch.Tensor], device) -> dict[str, torch.Tensor]:
     return {k: v.to(device) for k, v in batch.items()}
 
 
+def window_starts(T: int, W: int, rng: np.random.Generator) -> list[int]:
+    """Starts of ⌈T/W⌉ + 1 windows of W consecutive snapshots that cover all T snapshots of a
+    case: a random offset o ∈ [0, W), starts o − W + kW clipped to [0, T − W]. The count is fixed
+    (so every epoch has the same number of steps); where the windows fall is random."""
+    if not 3 <= W <= T:
+        raise ValueError(f"window {W} for a case of {T} snapshots: need 3 ≤ window ≤ {T}")
+    o = int(rng.integers(W))
+    return [min(max(o - W + k * W, 0), T - W) for k in range(-(-T // W) + 1)]
+
+
+def window_plan(lengths: list[int], W: int, per_batch: int, rng: np.random.Generator
+                ) -> list[list[tuple[int, int]]]:
+    """One epoch's batches: every case's windows (:func:`window_starts`), shuffled across cases,
+    ``per_batch`` windows per optimizer step; items are (case index, start)."""
+    items = [(i, s) for i, T in enumerate(lengths) for s in window_starts(int(T), W, rng)]
+    order = rng.permutation(len(items))
+    return [[items[j] for j in order[a:a + per_batch]] for a in range(0, len(items), per_batch)]
+
+
+def cosine_factor(warmup: float, floor: float):
+    """lr factor of global step k of K: linear warm-up over ``warmup`` · K steps, then a cosine
+    from 1 down to ``floor``."""
+    def f(k: int, K: int) -> float:
+        w = int(warmup * K)
+        if k < w:
+            return (k + 1) / w
+        t = (k - w) / max(K - w, 1)
+        return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * t))
+    return f
+
+
+def _stack(cases: list[dict[str, torch.Tensor]], spans: list[tuple[int, int]]) -> dict[str, torch.Tensor]:
+    return {k: torch.cat([c[k][a:b] for c, (a, b) in zip(cases, spans, strict=True)])
+            for k in cases[0]}
+
+
 def autoencoder_stage(cfg: TrainConfig, nets: dict, data: Prepared, device) -> Stage:
-    """One batch = one whole training case (all its snapshots: the temporal term is exact)."""
+    """One batch = one whole training case (all its snapshots: the temporal term is exact), or
+    with ``ae_window`` a few windows of consecutive snapshots from random cases. Validation is
+    always over whole cases. A POD model trains in coefficient space (:mod:`.pod`)."""
     mods = {k: nets[k] for k in ("encoder", "decoder", "loads", "f_inv")}
     params = [p for m in mods.values() for p in m.parameters()]
     opt = torch.optim.Adam(params, lr=cfg.ae_lr)
     kin = bool(cfg.architecture["kinematics"])
     train = data.split["train"]
     w = cfg.ae_weights
+    cases = {cid: data.tensors[cid] for cid in train + data.split["validation"]}
+    if cfg.architecture.get("family", "conv") == "pod":
+        from .pod import coefficient_case
+        cases = {cid: coefficient_case(nets["decoder"], c) for cid, c in cases.items()}
+    W = cfg.ae_window
 
-    def batch_loss(idx: list[int]):
+    def batch_loss(idx: list):
+        if W is not None:  # (case index, start) windows, stacked into one batch
+            batch = _stack([cases[train[i]] for i, _ in idx], [(s, s + W) for _, s in idx])
+            terms = autoencoder_terms(mods, _to(batch, device), kin, window=W)
+            return weighted_sum(terms, w), {k: float(v.detach()) for k, v in terms.items()}
         total, terms_out = 0.0, {}
         for i in idx:
-            terms = autoencoder_terms(mods, _to(data.tensors[train[i]], device), kin)
+            terms = autoencoder_terms(mods, _to(cases[train[i]], device), kin)
             total = total + weighted_sum(terms, w) / len(idx)
             for k, v in terms.items():
                 terms_out[k] = terms_out.get(k, 0.0) + float(v.detach()) / len(idx)
@@ -38,14 +88,23 @@ def autoencoder_stage(cfg: TrainConfig, nets: dict, data: Prepared, device) -> S
     def val_loss():
         vals, agg = [], {}
         for cid in data.split["validation"]:
-            terms = autoencoder_terms(mods, _to(data.tensors[cid], device), kin)
+            terms = autoencoder_terms(mods, _to(cases[cid], device), kin)
             vals.append(float(weighted_sum(terms, w)))
             for k, v in terms.items():
                 agg[k] = agg.get(k, 0.0) + float(v) / len(data.split["validation"])
         return float(np.mean(vals)), agg
 
+    plan = None
+    if W is not None:
+        lengths = [int(cases[c]["cp"].shape[0]) for c in train]
+        plan = functools.partial(_plan, lengths=lengths, W=W, per_batch=cfg.ae_batch_windows)
+    lr_factor = cosine_factor(cfg.ae_warmup, cfg.ae_lr_floor) if cfg.ae_schedule == "cosine" else None
     return Stage("autoencoder", 0, mods, opt, len(train), batch_loss, val_loss,
-                 cfg.ae_epochs, cfg.ae_patience, batch_size=1)
+                 cfg.ae_epochs, cfg.ae_patience, batch_size=1, plan=plan, lr_factor=lr_factor)
+
+
+def _plan(rng, *, lengths, W, per_batch):
+    return window_plan(lengths, W, per_batch, rng)
 
 
 @torch.no_grad()

@@ -50,6 +50,8 @@ def lgf_asymptotic(m: np.ndarray, n: np.ndarray) -> np.ndarray:
 
 
 _cache_dir = cache_dir  # the name solver_fmu/run.py imports (see solver_fmu/files.py)
+#: computed LGF tables are squares of a side that is a multiple of this (see :func:`lgf_table`)
+LGF_SIDE_STEP = 64
 
 
 @functools.lru_cache(maxsize=8)
@@ -68,10 +70,12 @@ def lgf_table(nx: int, ny: int) -> np.ndarray:
         except (ValueError, OSError):
             continue
     else:
-        table = _lgf_by_quadrature(max(nx, ny), max(nx, ny))[:nx, :ny].copy()
+        # one square table, its side rounded up to a multiple of 64: the few nearby sizes a run
+        # asks for (the solver's and the wake's) then share it instead of computing one each
+        side = -(-max(nx, ny) // LGF_SIDE_STEP) * LGF_SIDE_STEP
+        full = _lgf_by_quadrature(side, side)
+        table = full[:nx, :ny].copy()
         try:
-            side = max(nx, ny)
-            full = _lgf_by_quadrature(side, side) if (nx, ny) != (side, side) else table
             with atomic_path(cache / f"lgf_{side}x{side}.npy") as tmp:
                 np.save(tmp, full)
         except OSError:

@@ -17,6 +17,7 @@ from . import __version__
 from .config import MotionConfig, MotionKind, SolverConfig
 from .errors import RestartFileError
 from .files import atomic_path, cache_dir
+from .shipped import load_shipped, read_state
 from .solver import SimulationResult, Solver
 
 
@@ -53,9 +54,7 @@ def _load_state(path: Path, expected: dict) -> tuple[np.ndarray, np.ndarray, dic
         with np.load(path) as data:
             if json.loads(str(data["config"])) != expected:
                 raise RestartFileError(f"{path}: stored config does not match the requested precursor")
-            wake = ({"blobs": data["wake_blobs"].copy(), "blend": data["wake_blend"].copy()}
-                    if "wake_blobs" in data else None)
-            return data["omega"].copy(), data["force"].copy(), wake
+            return read_state(data)
     except (OSError, KeyError, ValueError) as err:
         raise RestartFileError(f"saved precursor state {path} is unreadable ({err}); delete it to recompute") from err
 
@@ -76,11 +75,12 @@ def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None =
     run from rest of ``precursor_time`` convective times; with ``dt``, then relaxed for
     :data:`RELAX_TIME` at that Δt (the case's first step), so that a case started from it is
     steady from its first snapshot (cached per Δt). ``wake``: the far wake's blobs as a third
-    item (None without a wake buffer), for ``Solver.set_state(*state)``."""
+    item (None without a wake buffer), for ``Solver.set_state(*state)``. A state missing from the
+    cache is taken from the package's shipped ones when one matches (:mod:`solver_fmu.shipped`)."""
     pre = precursor_config(cfg)
     folder = Path(cache) if cache is not None else cache_dir() / "precursor"
     path = folder / f"steady_{_precursor_key(pre)}.npz"
-    state = _load_state(path, pre.to_dict())
+    state = _load_state(path, pre.to_dict()) or load_shipped(path.name, pre.to_dict())
     if state is None:
         solver = Solver(pre)
         _march(solver, pre.t_final, progress, "precursor (steady α₀)")
@@ -89,7 +89,7 @@ def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None =
     if dt is not None:
         relax = pre.replace(dt=dt, t_final=RELAX_TIME)
         path = folder / f"steady_{_precursor_key(relax)}.npz"
-        relaxed = _load_state(path, relax.to_dict())
+        relaxed = _load_state(path, relax.to_dict()) or load_shipped(path.name, relax.to_dict())
         if relaxed is None:
             solver = Solver(relax)
             solver.set_state(*state)

@@ -100,7 +100,8 @@ def test_spin_up_reference_approaches_the_potential_vortex():
 def test_spinning_cylinder_drives_a_potential_vortex():
     # The regularized surface acts ~½Δx larger than R (the immersed-boundary O(Δx) error),
     # hence the coarse bound; the slow tier checks that the error falls under refinement.
-    err, s = spin_error(0.04)
+    # t = 3 (625 steps): the error is already at its t = 6 level (0.046 vs 0.046), at half the cost
+    err, s = spin_error(0.04, t_end=3.0)
     assert err < 0.05
     # the turning body is refactored as it leaves the reference pose (one build would mean the
     # reference never follows it), but amortised: far fewer builds than steps, and CG stays short

@@ -9,7 +9,7 @@ light sheet from above), the estimator FMU with ``piv_file`` and the fixed-α mo
 that model (``make data-fixed``, ``make train-fixed`` → ``models/latentgust-fixed-alpha-v1``,
 or ``--fixed-model PATH``); without it it stops with :class:`PrerequisiteMissingError`. The PIV
 operator decodes the whole crop for every member each cycle: its cost is reported with the
-timings (issue 18's cost study: docs/experiments.md)."""
+timings (issue 18's cost study: docs/journal/2026-12-15-experiments.md)."""
 
 from __future__ import annotations
 

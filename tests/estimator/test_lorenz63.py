@@ -8,7 +8,7 @@ Reference: DAPPER 1.7.1, ``EnKF('PertObs', N=10, infl=1.04)``, 10 000 cycles: 0.
 for one run; mean of 16 seeds 0.677 (s.e. 0.007), single runs 0.64–0.74. The published
 "suggested tuning" figures (0.65 at N = 10, 0.56 at N = 100) are single 1000-cycle runs.
 
-Measured here (docs/estimator-verification.md): N = 10, ρ = 1.04, 16 experiments × 10 000
+Measured here (docs/journal/2026-12-15-estimator-verification.md): N = 10, ρ = 1.04, 16 experiments × 10 000
 cycles: 0.683 (s.e. 0.009, seed 1) and 0.688 (s.e. 0.010, seed 2); without the rescaling
 (centring only, the old defect) 0.741 and 0.722, which the 0.02 band rejects.
 """

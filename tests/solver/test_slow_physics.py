@@ -70,7 +70,7 @@ def test_cylinder_re40_steady_drag_and_recirculation_length():
     # Re = 40 references: Fornberg (1980) C_D 1.498, L/D 2.24; Dennis & Chang (1970) 1.522, 2.345;
     # Linnick & Fasel (2005) 1.54, 2.28; Taira & Colonius (2007) 1.54, 2.30. Steady by t ≈ 30 here.
     # The vorticity domain matters (its truncation, issue 17): with the step's weighted force
-    # (docs/timestep.md) C_D is 1.5758 in (−2, 12) × (−3, 3) at Δx = 0.04 and 1.5601 at Δx = 0.02
+    # (docs/journal/2026-12-15-timestep.md) C_D is 1.5758 in (−2, 12) × (−3, 3) at Δx = 0.04 and 1.5601 at Δx = 0.02
     # (L/D 2.283, 2.228), 1.5587 in (−2, 16) × (−4, 4) at Δx = 0.04 (L/D 2.331). The old last-stage
     # force read 1.530 in the small domain: 3 % low at this a = νΔt/Δx² (0.5 then, 0.3 now).
     cfg = SolverConfig(body=BodyConfig(kind="circle", size=1.0), reynolds=40.0,
@@ -131,7 +131,7 @@ def test_free_space_cylinder_strouhal(free_space_shedding):
     assert free_space_shedding["strouhal"] == pytest.approx(0.165, abs=0.004)
 
 
-@pytest.mark.xfail(reason="goal missed by 0.0015: with the step's weighted force (docs/timestep.md) the "
+@pytest.mark.xfail(reason="goal missed by 0.0015: with the step's weighted force (docs/journal/2026-12-15-timestep.md) the "
                           "saturated C_L amplitude over t = 10…20 of the fine run is 0.3515 against 0.33 ± 0.02 "
                           "(mean C_D 1.352); the last-stage force, ≈ 3 % low at a = 0.5, read 0.347 (C_D 1.320), "
                           "and until 2026-12-15 the window was t = 0…10 (a record ending at 19.99 lost the last one)")
@@ -225,7 +225,7 @@ def traction_gaps(s: Solver, times) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "goal missed (docs/wall-pressure.md): over the window t ∈ [0.2, 1.5] (every 0.05) at Δx = 0.02 the "
+    "goal missed (docs/journal/2026-12-15-wall-pressure.md): over the window t ∈ [0.2, 1.5] (every 0.05) at Δx = 0.02 the "
     "surface pressure + shear misses the forcing force by up to 21.1 % (t = 0.45, the gust's passage; "
     "mean 8.2 %; 14.0 / 2.9 / 5.9 % at t = 0.6 / 0.9 / 1.2). A large part is already there in the steady "
     "flow at α = 0 (drag 0.388 against 0.440, 11.7 %: wall shear and pressure drag extrapolated from 2Δx and 3Δx "
@@ -246,7 +246,7 @@ def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "goal missed (docs/wall-pressure.md): over the Fig. 4 gust passage t ∈ [0.8, 1.6] at Δx = 0.02 the "
+    "goal missed (docs/journal/2026-12-15-wall-pressure.md): over the Fig. 4 gust passage t ∈ [0.8, 1.6] at Δx = 0.02 the "
     "surface pressure + shear misses the forcing force by up to 21.4 % (t = 1.57, the force back to the drag; "
     "mean 8.7 %; sampled every 0.024 at Δt = 0.0012: up to 31.5 % at t = 1.16, where the lift changes sign); the "
     "same wall rule misses the steady drag by 11.7 %; 59.4 / 31.5 / 12.0 % on Δx = 0.04 / 0.02 / 0.01"))

@@ -14,7 +14,7 @@ from solver_fmu.solver import Solver
 from solver_fmu.timestep import TimeStepLadder, body_radius, time_step
 
 # wake None: these tests are of the Δt ladder; in this domain (0.9 chords of wake) the far-wake buffer's
-# transfers alone move the steady C_D by 7e-4 and Cp by 4e-3 (docs/wake.md), above their 5e-4
+# transfers alone move the steady C_D by 7e-4 and Cp by 4e-3 (docs/journal/2026-12-15-wake.md), above their 5e-4
 COARSE = dict(dx=0.04, domain=(-1.2, 2.4, -0.9, 0.9), crop=(-1.0, 2.2, -0.7, 0.7), wake=None)
 GUST = GustConfig(Dy=-1.0, sigma_x=0.15, sigma_y=0.15, x0=-0.6, y0=-0.1, t0=0.5)
 
@@ -80,7 +80,7 @@ def test_a_fixed_body_started_steady_is_steady_from_its_first_snapshot(fixed_dt)
 def test_steady_loads_do_not_depend_on_the_time_step():
     """The recorded force is the step's b̃-weighted multiplier: the steady C_D and Cp at a step
     four times the other's agree to 0.1 % (the last stage's multiplier alone: 5 % at the paper's
-    grid, docs/timestep.md)."""
+    grid, docs/journal/2026-12-15-timestep.md)."""
     base = SolverConfig(**COARSE, motion=MotionConfig(kind="fixed"), precursor_time=12.0, t_final=0.24,
                         store_interval=0.048)
     dt = time_step(base)

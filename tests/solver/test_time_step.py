@@ -73,7 +73,7 @@ def test_gust_speed_bound_holds_at_the_strongest_corner_of_the_paper_range(Dy):
 def test_default_time_step_is_converged_for_a_fast_ramp_with_a_strong_gust():
     """Halving the default Δt changes C_L and C_D by under 0.5 % of their largest magnitude and Cp by
     under 1 % of the largest |Cp| (K = 1 ramp + D_y = −2 gust, Δt = 0.00143 vs 0.000714, with the
-    weighted, extrapolated force: C_L 0.20 %, C_D 0.24 %, Cp 0.20 %; docs/timestep.md)."""
+    weighted, extrapolated force: C_L 0.20 %, C_D 0.24 %, Cp 0.20 %; docs/journal/2026-12-15-timestep.md)."""
     cfg = SolverConfig(motion=MotionConfig(kind="ramp", K=1.0, t_ramp=0.2),
                        gust=GustConfig(Dy=-2.0, sigma_x=0.1, sigma_y=0.1, y0=0.1, t0=0.4), t_final=0.9)
     dt = 0.05 / math.ceil(0.05 / time_step(cfg))  # the default rule, rounded down to divide the sampling

@@ -1,4 +1,4 @@
-"""The far-wake buffer (solver_fmu.wake, docs/wake.md): its pieces against their definitions."""
+"""The far-wake buffer (solver_fmu.wake, docs/journal/2026-12-15-wake.md): its pieces against their definitions."""
 
 import dataclasses
 

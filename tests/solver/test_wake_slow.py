@@ -3,7 +3,7 @@ the K = 0.4 pitch-up and the Fig. 4 case follow the reference domain (−2, 16) 
 1 % RMS (of the reference's largest magnitude) in C_L, C_D and every sensor's Cp over t ∈ [0, 6], and
 the steady C_D at α = 0 to within 0.5 %. Reference: tests/fixtures/wake_ref17.npz, the loads of the
 reference runs (``python -m bench.wake run --case … --option ref``, then ``store-ref``;
-docs/wake.md). Each case runs once (about 1–2 minutes on an idle core, its precursor included)."""
+docs/journal/2026-12-15-wake.md). Each case runs once (about 1–2 minutes on an idle core, its precursor included)."""
 
 import functools
 import json
@@ -50,7 +50,7 @@ def test_buffer_preset_loads_follow_the_reference_domain(case):
     pytest.param("fig4", marks=pytest.mark.xfail(strict=True, reason=(
         "measured: sensor 1 (next to the trailing edge, upper side) 1.83 %, sensor 2 1.19 %: the gust's "
         "vortex crosses the lateral transfer band at t = 1.7–1.95 (Cp₁ off by up to 0.16 there); "
-        "docs/wake.md"))),
+        "docs/journal/2026-12-15-wake.md"))),
 ])
 def test_buffer_preset_sensor_cp_follows_the_reference_domain(case):
     e = errors(case)

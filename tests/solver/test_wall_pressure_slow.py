@@ -2,7 +2,7 @@
 Δx = 0.04 / 0.02 / 0.01 for the steady airfoil at α = 0 and 10° and for the Fig. 4 gust passage
 t ∈ [0.8, 1.6]; the Δx = 0.01 runs exceed CI's budget and are a stored reference
 (tests/fixtures/wall_pressure_dx001.json, made by ``python -m bench.wall_pressure reference``,
-docs/wall-pressure.md); the upper/lower symmetry of the steady α = 0 sensors."""
+docs/journal/2026-12-15-wall-pressure.md); the upper/lower symmetry of the steady α = 0 sensors."""
 
 import json
 from pathlib import Path
@@ -62,7 +62,7 @@ def test_steady_zero_incidence_sensors_are_mirror_symmetric(grids):
 def test_the_coarse_runs_reproduce_the_reference_study(grids, reference):
     """The Δx = 0.01 reference is only comparable while the solver still gives the study's
     Δx = 0.04 and 0.02 values; if this fails the solver changed: regenerate the reference
-    (docs/wall-pressure.md, ≈ 30 min on one core)."""
+    (docs/journal/2026-12-15-wall-pressure.md, ≈ 30 min on one core)."""
     for case in CASES:
         c04, c02, _ = grids[0][case]
         for dx, c in (("0.04", c04), ("0.02", c02)):
@@ -71,7 +71,7 @@ def test_the_coarse_runs_reproduce_the_reference_study(grids, reference):
             assert err < 1e-6, f"{case} Δx = {dx}: Cp differs from the reference study by {err:.1e} of max|Cp|"
 
 
-# The grid study of 2026-12-15 (docs/wall-pressure.md): orders per sensor 1 … 11
+# The grid study of 2026-12-15 (docs/journal/2026-12-15-wall-pressure.md): orders per sensor 1 … 11
 MISSED = {
     "steady0": "orders 0.80 −1.58 2.20 −0.14 −0.41 1.13 −0.41 −0.14 2.20 −1.58 0.80 (sensors 1 … 11); "
                "leading-edge Cp 1.152 / 1.322 / 1.400 on Δx = 0.04 / 0.02 / 0.01",
@@ -86,7 +86,7 @@ MISSED = {
     f"goal missed: no first-order convergence of every sensor — {MISSED[c]}. The leading edge (radius 0.016) "
     "and the trailing edge are below the grid scale up to Δx = 0.01, and the probes at 2Δx and 3Δx move "
     "relative to the grid lines as Δx halves; averaging Cp along the arc over ±0.02…0.08 or ±1…2Δx does "
-    "not restore it (docs/wall-pressure.md)"))) for c in CASES])
+    "not restore it (docs/journal/2026-12-15-wall-pressure.md)"))) for c in CASES])
 def test_every_sensor_cp_converges_at_first_order_or_better(grids, case):
     """Observed order log2(‖Cp₀.₀₄ − Cp₀.₀₂‖ / ‖Cp₀.₀₂ − Cp₀.₀₁‖) per sensor, norms over the
     window's instants, at least 1 for every sensor."""

@@ -6,12 +6,12 @@ STAMP    := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 
-.PHONY: setup run fmus figures test test-fast test-slow bench data data-fixed train train-fixed lint clean
+.PHONY: setup run fmus figures test test-slow bench data data-fixed train train-fixed lint clean
 
-#: the shipped model `make run` co-simulates with (issue 13 writes it)
+#: the shipped model `make run` co-simulates with (`make train` writes it)
 MODEL    ?= models/latentgust-cpu-v2
 # kept in the shipped model's card (`note`): why its data was made and what it replaces
-TRAIN_NOTE = v2: dataset regenerated with the far-wake buffer as the solver default (issue 17, docs/wake.md; the card's grid.wake); replaces latentgust-cpu-v1, trained on the paper domain with vorticity dropped at the edge
+TRAIN_NOTE = v2: dataset regenerated with the far-wake buffer as the solver default (docs/journal/2026-12-15-wake.md; the card's grid.wake); replaces latentgust-cpu-v1, trained on the paper domain with vorticity dropped at the edge
 
 setup: $(STAMP)
 
@@ -31,11 +31,11 @@ fmus: setup
 # results/run.mcap, run.png, run.nc. Without the shipped model it stops before building anything.
 run: setup
 	@test -f $(MODEL)/card.json || { echo "make run: no trained model at $(MODEL)/ (card.json + weights.safetensors)." \
-	  "Train and export it first (issue 13), or run 'make run MODEL=path/to/model'. No stand-in model is used." >&2; exit 2; }
+	  "Train it first (make data; make train), or run 'make run MODEL=path/to/model'. No stand-in model is used." >&2; exit 2; }
 	$(MAKE) fmus
 	$(BIN)/latentgust cosim --model $(MODEL) --fmus build --out results/run
 
-# The paper's experiments and the test-split metrics (issue 18; docs/experiments.md) into
+# The paper's experiments and the test-split metrics (docs/journal/2026-12-15-experiments.md) into
 # results/experiments/; cached: rerun to resume. Needs the shipped model and `make data`;
 # the shadow study also `make data-fixed` and `make train-fixed` (until then it says so and the target fails).
 figures: setup

@@ -48,7 +48,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
 
     if not (args.model / "card.json").is_file():
         print(f"latentgust cosim: error: no trained model at {args.model} (expected card.json and "
-              "weights.safetensors there). Train and export it first (issue 13: the CPU model goes to "
+              "weights.safetensors there). Train it first (make data; make train: the CPU model goes to "
               "models/latentgust-cpu-v2/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
         return 2
     fmus = {n: args.fmus / f"{n}.fmu" for n in ("LatentGustSolver", "LatentGustEstimator")}

@@ -1,4 +1,4 @@
-"""Issue 17 §1: how the outflow edge of the vorticity domain changes the loads (docs/wake.md).
+"""Issue 17 §1: how the outflow edge of the vorticity domain changes the loads (docs/journal/2026-12-15-wake.md).
 
     python -m bench.wake run --case pitch --option default [--out /work/data/ref17]
     python -m bench.wake compare --out /work/data/ref17

@@ -1,6 +1,6 @@
 """Wall pressure of the NACA 0012 (issue 17 parts 2 and 3): the sensor Cp under several wall
 rules, the surface-pressure force against the forcing force, and the grid study of every
-sensor's Cp(t) (docs/wall-pressure.md).
+sensor's Cp(t) (docs/journal/2026-12-15-wall-pressure.md).
 
     python -m bench.wall_pressure force --case pitch-gust --dx 0.02      # traction vs forcing over a window
     python -m bench.wall_pressure force --case fig4 --dx 0.02
@@ -34,7 +34,7 @@ from solver_fmu.solver import Solver
 #: The study's wake rule: the paper's (vorticity dropped at the edge), the one its stored Δx = 0.01
 #: reference was computed with (tests/fixtures/wall_pressure_dx001.json). The wall-pressure error
 #: is the leading edge's, not the far wake's; the default far-wake buffer adds the blobs' pressure
-#: (−∂φ_b/∂t, ≈ 1e−3 in Cp: docs/wake.md) and would only shift every grid alike.
+#: (−∂φ_b/∂t, ≈ 1e−3 in Cp: docs/journal/2026-12-15-wake.md) and would only shift every grid alike.
 STUDY_WAKE = None
 #: The slow tier's pitch + gust case (tests/solver/test_slow_physics.py) and its window.
 PITCH_GUST = SolverConfig(motion=MotionConfig(kind="ramp", K=0.5, t_ramp=0.5),

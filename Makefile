@@ -6,7 +6,7 @@ STAMP    := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 
-.PHONY: setup run fmus figures test test-slow bench data data-fixed train train-fixed lint clean
+.PHONY: setup run fmus precursor figures test test-slow bench data data-fixed train train-fixed lint clean
 
 #: the shipped model `make run` co-simulates with (`make train` writes it)
 MODEL    ?= models/latentgust-cpu-v2
@@ -26,6 +26,11 @@ $(STAMP): pyproject.toml
 # The two FMUs (FMI 2 co-simulation, linux64) into build/; the estimator bundles $(MODEL) when it exists.
 fmus: setup
 	$(BIN)/python -m orchestration.fmubuild --out build $(if $(wildcard $(MODEL)/card.json),--model $(MODEL))
+
+# The steady precursor states shipped for the shipped model's case (solver_fmu/resources/precursor/,
+# so a first `make run` does not march them): rewrite them after a change of the solver's physics.
+precursor: setup
+	$(BIN)/python -m orchestration.precursor --model $(MODEL)
 
 # Live co-simulation of the paper's Fig. 5 case (solver FMU → sensors → estimator FMU), recorded to
 # results/run.mcap, run.png, run.nc. Without the shipped model it stops before building anything.

@@ -7,9 +7,9 @@ uses the shipped state only if its stored config equals the requested one and it
 this solver version (``solver_fmu.__version__``); any other file is ignored and the precursor is
 computed as before. The shipped files hold what the cache holds, compressed: the shipped model's
 default co-simulation case (the paper's Fig. 5 grid at α₀ = 0, and the same state relaxed at that
-case's first Δt). ``make precursor`` (``python -m orchestration.precursor``) rewrites them; a fast test checks that the
-shipped model's case finds them and that they are steady under the current solver, a slow test
-recomputes them.
+case's first Δt). ``make precursor`` (``python -m orchestration.precursor``) rewrites them; a
+fast test checks that the shipped model's case finds them and that they are steady under the
+current solver, a slow test recomputes them.
 """
 
 from __future__ import annotations

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from latentgust_contract.errors import CosimError  # the base of every error raised by the co-simulation
 
-class CosimError(Exception):
-    """Base class of every error raised by :mod:`orchestration`'s co-simulation."""
+__all__ = ["CosimError", "FMUCallError", "ModelCardMismatchError", "ModelNotFoundError", "SliceMismatchError"]
 
 
 class ModelNotFoundError(CosimError, FileNotFoundError):

@@ -24,11 +24,11 @@ from .master import CosimCase, solver_parameters
 def case_config(model: Path = DEFAULT_MODEL, case: CosimCase | None = None):
     """The :class:`SolverConfig` the solver FMU builds for ``case`` (default: the master's
     default, the paper's Fig. 5 case) with the grid of the model card at ``model``."""
-    from estimator_fmu.fmu.session import card_summary
+    from latentgust_contract.card import CardSummary
     from solver_fmu.fmu.latentgust_solver import LatentGustSolver
 
-    card = card_summary(json.loads((Path(model) / "card.json").read_text()))
-    params = solver_parameters(case or CosimCase(), card, card["dt"], "")
+    card = CardSummary.from_card(json.loads((Path(model) / "card.json").read_text()))
+    params = solver_parameters(case or CosimCase(), card, card.dt, "")
     slave = LatentGustSolver(instance_name="precursor")
     variables = {v.name: v for v in slave.vars.values()}
     unknown = sorted(set(params) - set(variables))

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .config import SolverConfig
 from .files import atomic_path
 
 #: the shipped states (the FMU build copies the package, this folder included)
@@ -33,18 +34,20 @@ def read_state(data) -> tuple[np.ndarray, np.ndarray, dict | None]:
     return data["omega"].copy(), data["force"].copy(), wake
 
 
-def load_shipped(name: str, expected: dict, folder: Path | None = None) -> tuple | None:
-    """The shipped state ``name`` if its stored config is ``expected`` and its solver version is
-    this one; None otherwise (absent, another config or version, unreadable: then compute)."""
+def load_shipped(name: str, expected: SolverConfig, folder: Path | None = None) -> tuple | None:
+    """The shipped state ``name`` if its stored config is ``expected`` (a :class:`SolverConfig`)
+    and its solver version is this one; None otherwise (absent, another config or version,
+    unreadable: then compute)."""
     path = Path(folder if folder is not None else SHIPPED) / name
     if not path.is_file():
         return None
     try:
         with np.load(path) as data:
-            if str(data["solver_version"]) != __version__ or json.loads(str(data["config"])) != expected:
+            if (str(data["solver_version"]) != __version__
+                    or SolverConfig.from_dict(json.loads(str(data["config"]))) != expected):
                 return None
             return read_state(data)
-    except (OSError, KeyError, ValueError):
+    except (OSError, KeyError, ValueError, TypeError):  # unreadable, or another version's config
         return None
 
 

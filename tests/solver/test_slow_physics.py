@@ -133,7 +133,8 @@ def test_free_space_cylinder_strouhal(free_space_shedding):
 
 
 @pytest.mark.xfail(raises=AssertionError,
-                   reason="goal missed by 0.0015: with the step's weighted force (docs/journal/2026-12-15-timestep.md) the "
+                   reason="goal missed by 0.0015: with the step's weighted force "
+                          "(docs/journal/2026-12-15-timestep.md) the "
                           "saturated C_L amplitude over t = 10…20 of the fine run is 0.3515 against 0.33 ± 0.02 "
                           "(mean C_D 1.352); the last-stage force, ≈ 3 % low at a = 0.5, read 0.347 (C_D 1.320), "
                           "and until 2026-12-15 the window was t = 0…10 (a record ending at 19.99 lost the last one)")
@@ -228,7 +229,8 @@ def traction_gaps(s: Solver, times) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.xfail(raises=AssertionError, strict=True, reason=(
-    "goal missed (docs/journal/2026-12-15-wall-pressure.md): over the window t ∈ [0.2, 1.5] (every 0.05) at Δx = 0.02 the "
+    "goal missed (docs/journal/2026-12-15-wall-pressure.md): over the window t ∈ [0.2, 1.5] (every 0.05) "
+    "at Δx = 0.02 the "
     "surface pressure + shear misses the forcing force by up to 21.1 % (t = 0.45, the gust's passage; "
     "mean 8.2 %; 14.0 / 2.9 / 5.9 % at t = 0.6 / 0.9 / 1.2). A large part is already there in the steady "
     "flow at α = 0 (drag 0.388 against 0.440, 11.7 %: wall shear and pressure drag extrapolated from 2Δx and 3Δx "
@@ -249,7 +251,8 @@ def test_pitching_airfoil_with_gust_surface_traction_matches_forcing():
 
 
 @pytest.mark.xfail(raises=AssertionError, strict=True, reason=(
-    "goal missed (docs/journal/2026-12-15-wall-pressure.md): over the Fig. 4 gust passage t ∈ [0.8, 1.6] at Δx = 0.02 the "
+    "goal missed (docs/journal/2026-12-15-wall-pressure.md): over the Fig. 4 gust passage t ∈ [0.8, 1.6] "
+    "at Δx = 0.02 the "
     "surface pressure + shear misses the forcing force by up to 21.4 % (t = 1.57, the force back to the drag; "
     "mean 8.7 %; sampled every 0.024 at Δt = 0.0012: up to 31.5 % at t = 1.16, where the lift changes sign); the "
     "same wall rule misses the steady drag by 11.7 %; 59.4 / 31.5 / 12.0 % on Δx = 0.04 / 0.02 / 0.01"))

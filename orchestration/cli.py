@@ -26,7 +26,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
                    help="vorticity domain (default -2 4 -2 2)")
     g.add_argument("--wake", choices=["drop", "buffer"],
                    help="vorticity reaching the domain edge: 'buffer' (kept as coarse vortex blobs that go on "
-                        "acting on the flow, the default: docs/journal/2026-12-15-wake.md) or 'drop' (the paper's rule)")
+                        "acting on the flow, the default: docs/journal/2026-12-15-wake.md) or 'drop' "
+                        "(the paper's rule)")
     g.add_argument("--crop", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
                    help="recorded vorticity window (default -1.5 3.3 -1.2 1.2); must lie inside the domain")
     g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")

@@ -1,6 +1,10 @@
 """The precursor states shipped in solver_fmu/resources/precursor/ serve the shipped model's
 default co-simulation case (``make run``): found by digest on an empty cache, and steady under
-the current solver. Rewrite them with ``python -m orchestration.precursor`` when these fail."""
+the current solver (fast), equal to what the solver computes from rest (slow). Rewrite them with
+``make precursor`` when these fail."""
+
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,11 +13,12 @@ import solver_fmu.run as run
 import solver_fmu.shipped as shipped
 from orchestration.cosim_cli import DEFAULT_MODEL
 from orchestration.precursor import case_config, main, write
+from solver_fmu.config import SolverConfig
 from solver_fmu.solver import Solver
 
-ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / DEFAULT_MODEL
-REGENERATE = "rewrite them: python -m orchestration.precursor"
+REGENERATE = "rewrite them: make precursor"
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +61,10 @@ def test_the_shipped_states_are_what_the_solver_computes(tmp_path):
         with np.load(new) as a, np.load(shipped.SHIPPED / new.name) as b:
             assert sorted(a.files) == sorted(b.files)
             for k in a.files:
-                if a[k].dtype.kind == "f":
+                if k == "config":  # the same config (its JSON may gain fields, e.g. a version)
+                    assert SolverConfig.from_dict(json.loads(str(a[k]))) == \
+                        SolverConfig.from_dict(json.loads(str(b[k])))
+                elif a[k].dtype.kind == "f":
                     assert np.allclose(a[k], b[k], rtol=1e-9, atol=1e-12 * np.abs(b[k]).max()), k
                 else:
                     assert a[k] == b[k], k

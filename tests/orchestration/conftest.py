@@ -23,11 +23,12 @@ def model_path() -> Path:
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory) -> dict[str, Path]:
-    """Both FMUs built from this checkout (the estimator without a bundled model)."""
+    """The FMUs built from this checkout (the estimator without a bundled model), in one folder."""
     from orchestration.fmubuild.build import ESTIMATOR, SOLVER, build_fmu
+    from orchestration.sensor_fmu.build import build_sensor_fmu
 
     out = tmp_path_factory.mktemp("fmus")
-    return {"solver": build_fmu(SOLVER, out), "estimator": build_fmu(ESTIMATOR, out)}
+    return {"solver": build_fmu(SOLVER, out), "estimator": build_fmu(ESTIMATOR, out), "sensor": build_sensor_fmu(out)}
 
 
 @pytest.fixture(scope="session")
@@ -43,3 +44,11 @@ def grid_params(model_path) -> dict:
     p.update({f"domain[{i + 1}]": v for i, v in enumerate(g["domain"])})
     p.update({f"crop[{i + 1}]": v for i, v in enumerate(g["crop"])})
     return p
+
+
+@pytest.fixture(scope="session")
+def bundled_estimator(tmp_path_factory, model_path) -> Path:
+    """The estimator FMU with the fixture model bundled (tools that cannot set ``model_path``)."""
+    from orchestration.fmubuild.build import ESTIMATOR, build_fmu
+
+    return build_fmu(ESTIMATOR, tmp_path_factory.mktemp("bundled"), model_path)

@@ -69,8 +69,8 @@ train: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu --out models/latentgust-cpu-v2 \
 	  --note "$(TRAIN_NOTE)"
 
-# issue 24's candidate (POD decoder family, docs/training.md); `make run MODEL=models/latentgust-cpu-v3`
-TRAIN_NOTE_V3 = v3 (issue 24): POD-DL-ROM decoder family (150 POD modes of the train split, MLPs to and from the latent), windows of 25 snapshots per step, cosine learning rate; replaces the conv decoder of latentgust-cpu-v2 (decoder floor 0.509 on the test split)
+# the POD candidate (docs/journal/2026-12-15-training.md); `make run MODEL=models/latentgust-cpu-v3`
+TRAIN_NOTE_V3 = v3: POD-DL-ROM decoder family (150 POD modes of the train split, MLPs to and from the latent), windows of 25 snapshots per step, cosine learning rate; replaces the conv decoder of latentgust-cpu-v2 (decoder floor 0.509 on the test split)
 train-v3: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu-v3 --out models/latentgust-cpu-v3 \
 	  --note "$(TRAIN_NOTE_V3)"

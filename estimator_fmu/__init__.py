@@ -18,11 +18,11 @@ from .errors import (
     ShapeError,
     SingularInnovationError,
 )
-from .filters import EnKF, FilterResult, Perturbations, Variant
+from .filters import EnKF, FilterResult, Inflation, Perturbations, Variant
 from .models import HMM, Covariance, Dynamics, InitialEnsemble, Observation
 
 __all__ = [
     "HMM", "ConfigError", "Covariance", "CycleError", "Dynamics", "EnKF", "EstimatorError",
-    "FilterResult", "InitialEnsemble", "NonFiniteEnsembleError", "NonFiniteObservationError",
+    "FilterResult", "Inflation", "InitialEnsemble", "NonFiniteEnsembleError", "NonFiniteObservationError",
     "Observation", "Perturbations", "ShapeError", "SingularInnovationError", "Variant",
 ]

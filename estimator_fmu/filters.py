@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
+from .enkf_n import enkf_n_update
 from .errors import (
     ConfigError,
     CycleError,
@@ -66,7 +67,35 @@ class Perturbations(enum.Enum):
     ENSEMBLE = "ensemble"  # Bm η̃ᵢ drawn as N(0, Bm Bmᵀ): same law, O(M²) draws (ES only)
 
 
+class Inflation(enum.Enum):
+    """How the forecast anomalies are inflated before the analysis: not at all (FIXED: only the
+    constant ``EnKF.inflation`` of the analysis anomalies), by the finite-size EnKF-N's
+    adaptive factor (ENKF_N: a deterministic square-root analysis, :mod:`estimator_fmu.enkf_n`;
+    corrects sampling error, not model error) or by a factor estimated online from the
+    innovations (INNOVATION, :func:`innovation_inflation`; corrects a too small Q)."""
+
+    FIXED = "fixed"
+    ENKF_N = "enkf_n"
+    INNOVATION = "innovation"  # ρ² from the innovation statistics (Desroziers 2005; Miyoshi 2011)
+
+
 # ---------------------------------------------------------------------------- pure functions
+def gate(Y: Array, y: Array, R_var: Array, threshold: float) -> Array:
+    """Readings to reject: the observed components j (y_j not NaN) whose innovation lies more
+    than ``threshold`` predicted standard deviations from the forecast,
+    |y_j − ȳ_j| > threshold · √(var_j(Y) + Σ_y,jj) (var with ddof 1 over the members of
+    Y = h(E_{k|k−1})). ``threshold`` ≤ 0 rejects nothing. Non-finite readings (±inf, or values
+    whose innovation overflows) are always rejected. Returns a bool mask of y's shape."""
+    y = np.asarray(y, dtype=np.float64)
+    observed = ~np.isnan(y)
+    with np.errstate(over="ignore", invalid="ignore"):
+        z = np.abs(y - Y.mean(axis=0)) / np.sqrt(Y.var(axis=0, ddof=1) + R_var)
+    bad = observed & ~np.isfinite(z)
+    if threshold > 0:
+        bad |= observed & np.isfinite(z) & (z > threshold)
+    return bad
+
+
 def anomalies(X: Array) -> tuple[Array, Array]:
     """Ensemble mean (p,) and scaled anomalies (X − mean)/sqrt(M−1), shape (M, p)."""
     mu = X.mean(axis=0)
@@ -101,6 +130,24 @@ def draw_perturbations(rng: np.random.Generator, M: int, p: int, dtype, center: 
         Z -= Z.mean(axis=0)
         Z *= math.sqrt(M / (M - 1.0))
     return Z
+
+
+def innovation_inflation(rho2_b: float, dy: Array, Bm: Array, v_b: float,
+                         bounds: tuple[float, float] = (1.0, 1e4)) -> float:
+    """One update of the multiplicative prior-inflation ρ² from this cycle's innovations
+    (Desroziers et al. 2005's consistency E[dyᵀdy] = ρ² tr(BmᵀBm) + d, in whitened units, with the
+    scalar Gaussian filter of Miyoshi 2011): ρ²_o = (dyᵀdy − d)/tr(BmᵀBm) with variance
+    v_o = (2/d)((ρ²_b tr(BmᵀBm) + d)/tr(BmᵀBm))²; ρ² = (v_o ρ²_b + v_b ρ²_o)/(v_o + v_b),
+    clipped to ``bounds``. ``dy`` = W(y − ȳ) (d,), ``Bm`` the whitened scaled anomalies,
+    ``v_b`` the variance allowed to ρ² per cycle (persistence forecast ρ²_b = ρ²_{k−1})."""
+    d = dy.size
+    tr = float(np.sum(Bm * Bm))
+    if not (tr > 0 and math.isfinite(tr)):
+        return rho2_b
+    rho2_o = (float(dy @ dy) - d) / tr
+    v_o = (2.0 / d) * ((rho2_b * tr + d) / tr) ** 2
+    rho2 = (v_o * rho2_b + v_b * rho2_o) / (v_o + v_b)
+    return float(np.clip(rho2, *bounds))
 
 
 def senkf_gain(Af: Array, Bm: Array, W: Array) -> Array:
@@ -177,6 +224,7 @@ class CycleInfo:
     k: int
     variant: Variant | None
     d_used: int
+    inflation: float = 1.0  # the EnKF-N's prior inflation l of this analysis (1 with Inflation.FIXED)
 
 
 @dataclass
@@ -205,14 +253,24 @@ class EnKF:
     dtype: type = np.float64
     center_perturbations: bool = False
     perturbations: Perturbations = Perturbations.OBSERVATION
+    adaptive: Inflation = Inflation.FIXED
+    xN: float = 1.0  # EnKF-N hyper-prior certainty (DAPPER's xN; 1: fully agnostic)
+    rho2_variance: float = 1e-3  # INNOVATION: variance v_b allowed to ρ² per cycle
 
     def __post_init__(self):
         if not isinstance(self.variant, Variant):
             raise ConfigError("variant", self.variant, "a member of estimator_fmu.Variant")
         if not isinstance(self.perturbations, Perturbations):
             raise ConfigError("perturbations", self.perturbations, "a Perturbations member")
+        if not isinstance(self.adaptive, Inflation):
+            raise ConfigError("adaptive", self.adaptive, "a member of estimator_fmu.filters.Inflation")
+        if not (np.isfinite(self.xN) and self.xN > 0):
+            raise ConfigError("xN", self.xN, "a positive finite hyper-prior weight")
         if not (np.isfinite(self.inflation) and self.inflation > 0):
             raise ConfigError("inflation", self.inflation, "a positive finite factor")
+        if not (np.isfinite(self.rho2_variance) and self.rho2_variance > 0):
+            raise ConfigError("rho2_variance", self.rho2_variance, "a positive finite variance")
+        self.rho2 = 1.0  # INNOVATION: the running ρ² (state of the filter, carried across cycles)
         self.dtype = np.dtype(self.dtype).type
         if self.dtype not in (np.float32, np.float64):
             raise ConfigError("dtype", self.dtype, "numpy.float32 or numpy.float64")
@@ -252,14 +310,38 @@ class EnKF:
             Y, y = Y[:, idx], y[idx]
         d = Y.shape[1]
         variant = self.variant.resolve(d, M)
+        l_used = 1.0
         try:
             W = obs.R.inv_sqrt(idx).astype(self.dtype)
-            Ea = self._update(E, Y, y, W, variant, rng)
+            if self.adaptive is Inflation.ENKF_N:
+                Ea, l_used = self._update_enkf_n(E, Y, y, W, k)
+            elif self.adaptive is Inflation.INNOVATION:
+                _check_finite(Y, k, "observed ensemble Y = h(E)")
+                muY, Bm = anomalies(Y)
+                dy = whiten((y - muY)[None, :], W)[0]
+                self.rho2 = innovation_inflation(self.rho2, dy, whiten(Bm, W), self.rho2_variance)
+                l_used = math.sqrt(self.rho2)
+                E, Y = inflate(E, l_used), muY + l_used * (Y - muY)  # Y by linearity: h not re-run
+                Ea = self._update(E, Y, y, W, variant, rng)
+            else:
+                Ea = self._update(E, Y, y, W, variant, rng)
         except CycleError as err:
             raise type(err)(k, err.quantity, err.detail) from err
         Ea = inflate(Ea, self.inflation)
         _check_finite(Ea, k, "analysis ensemble E_k")
-        return Ea, CycleInfo(k if k is not None else -1, variant, d)
+        return Ea, CycleInfo(k if k is not None else -1, variant, d, l_used)
+
+    def _update_enkf_n(self, E, Y, y, W, k) -> tuple[Array, float]:
+        M = E.shape[0]
+        _check_finite(Y, k, "observed ensemble Y = h(E)")
+        _, Af = anomalies(E)
+        muY, Bm = anomalies(Y)
+        Bm = whiten(Bm, W)
+        dy = whiten((y - muY)[None, :], W)[0]
+        dE, l = enkf_n_update(Af, Bm, dy, self.xN)
+        if not math.isfinite(l):
+            raise NonFiniteEnsembleError(k, "EnKF-N inflation l", f"{l} (M = {M})")
+        return E + dE, l
 
     def _update(self, E, Y, y, W, variant, rng) -> Array:
         M = E.shape[0]
@@ -295,6 +377,7 @@ class EnKF:
                    rng: np.random.Generator, E0: Array | None = None,
                    keep_ensembles: bool = False) -> FilterResult:
         """Run cycles k = 1..K with measurements ``ys[k-1]``; returns means/stds (K+1, n)."""
+        self.rho2 = 1.0
         E = hmm.initial.sample(rng, M, self.dtype) if E0 is None else np.asarray(E0, self.dtype)
         _check_ensemble(E, hmm.dynamics.n, "E0")
         means, stds, infos = [E.mean(0)], [E.std(0, ddof=1)], []

@@ -42,12 +42,14 @@ def forecast(E: np.ndarray, t: float = 0.0) -> np.ndarray:
 
 
 def twin_rmse(N: int, inflation: float, cycles: int, experiments: int, seed: int,
-              burn_in: int = 100, center: bool = True) -> np.ndarray:
-    """Long-run analysis RMSE of the perturbed-observation EnKF, one value per experiment."""
+              burn_in: int = 100, center: bool = True, enkf: EnKF | None = None) -> np.ndarray:
+    """Long-run analysis RMSE of the perturbed-observation EnKF (or of ``enkf``, e.g. the
+    EnKF-N), one value per experiment."""
     rng = np.random.default_rng(seed)
     rngs = [np.random.default_rng(s) for s in rng.integers(2**32, size=experiments)]
     obs = Observation(lambda E: E, 3, R_VAR)
-    enkf = EnKF(variant=Variant.SENKF, inflation=inflation, center_perturbations=center)
+    if enkf is None:
+        enkf = EnKF(variant=Variant.SENKF, inflation=inflation, center_perturbations=center)
     truth = np.array([X0 + np.sqrt(2.0) * r.standard_normal(3) for r in rngs])
     E = np.concatenate([X0 + np.sqrt(2.0) * r.standard_normal((N, 3)) for r in rngs])
     sq = np.zeros(experiments)

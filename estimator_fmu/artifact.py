@@ -15,6 +15,8 @@ Imports only numpy, torch and safetensors (no pickles anywhere).
 
 from __future__ import annotations
 
+import math
+
 import copy
 import json
 import os
@@ -80,6 +82,14 @@ class TrainedModel:
         card ``observation_error``, measured on the validation split), or None for older cards."""
         block = self.card.get("observation_error")
         return None if block is None else np.asarray(block["cp_variance"], dtype=np.float64)
+
+    @property
+    def loads_model_error(self) -> dict[str, float] | None:
+        """Representation-error variance of each loads-head output in physical units² (C_L, C_D,
+        alpha, alpha_dot; card ``observation_error.loads_variance``, measured on the validation
+        split by ``training.train.calibration``), or None for cards without it."""
+        v = (self.card.get("observation_error") or {}).get("loads_variance")
+        return None if v is None else {k: float(x) for k, x in v.items()}
 
     @property
     def vorticity_model_error(self) -> np.ndarray | None:
@@ -244,6 +254,12 @@ def check_card(card: dict, path: object = "<card>") -> None:
         if v.shape != (int(arch["n_sensors"]),) or not np.all(np.isfinite(v) & (v >= 0)):
             raise ArtifactSchemaError(path, f"observation_error.cp_variance {v.tolist()}",
                                       f"{arch['n_sensors']} finite variances ≥ 0")
+        lv = card["observation_error"].get("loads_variance")
+        if lv is not None and not (isinstance(lv, dict) and set(lv) == {"C_L", "C_D", "alpha", "alpha_dot"}
+                                   and all(isinstance(x, int | float) and math.isfinite(x) and x >= 0
+                                           for x in lv.values())):
+            raise ArtifactSchemaError(path, f"observation_error.loads_variance {lv!r}",
+                                      "finite variances ≥ 0 for exactly C_L, C_D, alpha, alpha_dot")
         col = card["observation_error"].get("vorticity_variance_per_column")
         if col is not None:
             col = np.asarray(col, dtype=np.float64)

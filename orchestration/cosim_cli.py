@@ -42,7 +42,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 def cmd_cosim(args: argparse.Namespace) -> int:
     from .errors import CosimError
-    from .figures import decoded_truth, plot_run, save_summary
+    from .figures import decoded_truth, plot_run, report_health, save_summary
     from .master import CosimCase, errors, run
     from .recorder import McapRecorder
 
@@ -88,6 +88,6 @@ def cmd_cosim(args: argparse.Namespace) -> int:
           f"C_D RMSE {e['rmse_C_D']:.4f}, α RMSE {e['rmse_alpha_deg']:.2f}° (goal ≤ 2°), "
           f"α̇ RMSE {e['rmse_alpha_dot']:.4f}, ε = {e['epsilon']:.3f} (goal ≤ 0.2)")
     print(f"truth inside mean ± 2σ: C_L {100 * e['coverage_C_L']:.0f} %, α {100 * e['coverage_alpha']:.0f} % "
-          "(goal ≥ 90 %)")
+          "(goal 90–99 %)")
     print(f"recording → {rec.path}\nfigure    → {png}\nsummary   → {nc}")
-    return 0
+    return report_health(res, "latentgust cosim")

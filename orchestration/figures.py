@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import math
 from pathlib import Path
 
@@ -116,8 +118,9 @@ def to_dataset(res: CosimResult):
                 Cp_mean=(("t", "sensor"), res.estimate["Cp_mean"]), Cp_std=(("t", "sensor"), res.estimate["Cp_std"]),
                 innovation_rms=("t", res.estimate["innovation_rms"]), spread=("t", res.estimate["spread"]))
     coords = {"t": res.t, "sensor": np.arange(1, 12)}
-    if "n_assimilated" in res.estimate:
-        data["n_assimilated"] = ("t", np.asarray(res.estimate["n_assimilated"], np.int32))
+    for h in ("n_assimilated", "n_rejected", "ensemble_status"):  # health (issue 25: dropped readings, collapse)
+        if h in res.estimate:
+            data[h] = ("t", np.asarray(res.estimate[h], np.int32))
     if res.slice_truth is not None and len(res.slice_x):
         data.update(true_slice_vorticity=(("t", "slice_x", "slice_y"), res.slice_truth),
                     reading_slice_vorticity=(("t", "slice_x", "slice_y"), res.slice_readings))
@@ -130,8 +133,36 @@ def to_dataset(res: CosimResult):
     ds["t"].attrs["units"] = "c/U_inf"
     ds.attrs.update({"title": "LatentGust co-simulation summary", "case": json.dumps(asdict(res.case)),
                      "card_digest": res.card_digest, "errors": json.dumps(errors(res)),
-                     "timings": json.dumps(res.timings)})
+                     "timings": json.dumps(res.timings), "health": json.dumps(health(res))})
     return ds
+
+
+def health(res: CosimResult) -> dict:
+    """Run-level health: readings dropped (gate, stuck), cycles with a collapsed ensemble."""
+    e = res.estimate
+    rej = np.asarray(e.get("n_rejected", [0]), int)
+    col = np.asarray(e.get("ensemble_status", [0]), int)
+    return {"readings_rejected": int(rej.sum()), "cycles_with_rejections": int(np.count_nonzero(rej)),
+            "cycles_collapsed": int(np.count_nonzero(col == 1)),
+            "first_collapsed_t": float(res.t[np.argmax(col == 1)]) if np.any(col == 1) else None}
+
+
+def report_health(res: CosimResult, prog: str) -> int:
+    """Print the calibration and the health of a finished run; the exit status: 3 when the
+    ensemble collapsed in some cycle (its estimate cannot be trusted there), else 0."""
+    e = errors(res)
+    print("calibration (cycles 1…K | gust window): " + "; ".join(
+        f"{q} ±1σ {100 * e[f'cal_{q}']['coverage_1sigma']:.0f} % ±2σ {100 * e[f'cal_{q}']['coverage_2sigma']:.0f} % "
+        f"spread/skill {e[f'cal_{q}']['spread_skill']:.2f} CRPS {e[f'cal_{q}']['crps']:.3g} | "
+        f"±2σ {100 * e[f'cal_gust_{q}']['coverage_2sigma']:.0f} %" for q in LOADS))
+    h = health(res)
+    print(f"health: {h['readings_rejected']} reading(s) dropped in {h['cycles_with_rejections']} cycle(s); "
+          f"{h['cycles_collapsed']} cycle(s) with a collapsed ensemble")
+    if h["cycles_collapsed"]:
+        print(f"{prog}: error: the ensemble collapsed (first at t = {h['first_collapsed_t']:.3f}): the estimate "
+              "and its error bars are not trustworthy from there on", file=sys.stderr)
+        return 3
+    return 0
 
 
 def save_summary(res: CosimResult, path: str | Path) -> Path:

@@ -262,7 +262,8 @@ def run(solver_fmu: str | Path, estimator_fmu: str | Path, case: CosimCase, mode
             e = dict(zip(EST + HEALTH, est.real(EST + HEALTH), strict=True))
             cpe = est.real(CP_EST)
             e["Cp_mean"], e["Cp_std"] = cpe[:N_SENSORS], cpe[N_SENSORS:]
-            e["n_assimilated"] = int(est.integer(["n_assimilated"])[0])  # Cp sensors + slice/PIV nodes used
+            n_used, n_rej, status = est.integer(["n_assimilated", "n_rejected", "ensemble_status"])
+            e.update(n_assimilated=int(n_used), n_rejected=int(n_rej), ensemble_status=int(status))  # health
             rows.add(k * h, truth, reading, e)
             snap = None
             if k % case.field_every == 0 and Path(crop_file).exists():  # both FMUs write at k = 0 too
@@ -416,4 +417,20 @@ def errors(res: CosimResult) -> dict:
         if np.isfinite(ef).all() and np.linalg.norm(tf) > 0:
             eps.append(float(np.linalg.norm(ef - tf) / np.linalg.norm(tf)))
     out["epsilon"] = float(np.mean(eps)) if eps else float("nan")
+    out.update(calibration(res))
+    return out
+
+
+def calibration(res: CosimResult) -> dict:
+    """Per quantity, over cycles 1…K and over the gust window (``orchestration.scores``): coverage at
+    ±1σ/±2σ, spread–skill ratio, CRPS, PIT histogram; keys ``cal_<q>`` and ``cal_gust_<q>``."""
+    from .scores import finish, gust_window, sums
+
+    t = np.asarray(res.t)[1:]
+    win = gust_window(t, float(res.case.t0))
+    out = {}
+    for q in LOADS:
+        m, s, x = (np.asarray(a)[1:] for a in (res.estimate[f"{q}_mean"], res.estimate[f"{q}_std"], res.truth[q]))
+        out[f"cal_{q}"] = finish(sums(m, s, x))
+        out[f"cal_gust_{q}"] = finish(sums(m[win], s[win], x[win]))
     return out

@@ -11,7 +11,7 @@ topic                  schema                     content
 /sensors/cp            latentgust.Pressure        readings (sensor model; null = dropped)
 /estimate/loads        latentgust.LoadsEstimate   per quantity: mean, std, lower/upper = mean ∓ 2σ
 /estimate/cp           latentgust.PressureEstimate Cp mean and std
-/estimate/health       latentgust.Health          innovation_rms, spread
+/estimate/health       latentgust.Health          innovation_rms, spread, n_assimilated, n_rejected, ensemble_status
 /truth/vorticity       foxglove.Grid              crop, float32, every ``field_every`` steps
 /estimate/vorticity    foxglove.Grid              decoded mean vorticity, same times
 /truth/slices          latentgust.Slices          solver vorticity on the slices (runs with slices)
@@ -53,7 +53,9 @@ SCHEMAS = {
     "latentgust.PressureEstimate": {"type": "object", "properties": {"t": _NUM, "mean": {"type": "array"},
                                                                      "std": {"type": "array"}}},
     "latentgust.Health": {"type": "object", "properties": {"t": _NUM, "innovation_rms": {"type": ["number", "null"]},
-                                                           "spread": _NUM, "n_assimilated": {"type": "integer"}}},
+                                                           "spread": _NUM, "n_assimilated": {"type": "integer"},
+                                                           "n_rejected": {"type": "integer"},
+                                                           "ensemble_status": {"type": "integer"}}},
     # vorticity on vertical slices: x of each slice, y of its nodes (the crop's rows), values[slice][node]
     "latentgust.Slices": {"type": "object", "properties": {
         "t": _NUM, "x": {"type": "array", "items": _NUM}, "y": {"type": "array", "items": _NUM},
@@ -173,8 +175,8 @@ class McapRecorder:
                                       "std": [float(v) for v in est["Cp_std"]]})
         self._put("/estimate/health", t, {"t": t, "innovation_rms": _num(est["innovation_rms"]),
                                           "spread": float(est["spread"]),
-                                          **({"n_assimilated": int(est["n_assimilated"])}
-                                             if "n_assimilated" in est else {})})
+                                          **{h: int(est[h]) for h in ("n_assimilated", "n_rejected",
+                                                                       "ensemble_status") if h in est}})
         if slices is not None and self._slice_x:
             self._put("/truth/slices", t, self._slices(t, slices[0]))
             if t > 0:  # no reading before the first step, as for the Cp

@@ -38,7 +38,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from .errors import CosimError
-    from .figures import decoded_truth, plot_run, save_summary
+    from .figures import decoded_truth, plot_run, report_health, save_summary
     from .master import errors
     from .recorder import McapRecorder
     from .replay import ReplaySource, replay
@@ -72,4 +72,4 @@ def cmd_replay(args: argparse.Namespace) -> int:
           f"ε = {e['epsilon']:.3f}; inside ±2σ: C_L {100 * e['coverage_C_L']:.0f} %, "
           f"α {100 * e['coverage_alpha']:.0f} %")
     print(f"recording → {rec.path}\nfigure    → {png}\nsummary   → {nc}")
-    return 0
+    return report_health(res, "latentgust replay")

@@ -49,12 +49,14 @@ class LatentGustEstimator(Fmi2Slave):
                        seed=0, initial_bias=0.01, initial_variance=1e-4, initial_latent="", vorticity_file="",
                        vorticity_std_file="", vorticity_every=1, model_error=True, slices="none",
                        noise_variance_vorticity=1e-1, piv_file="", process_noise_variance=0.0)
+        self._p.update(ROBUST_DEFAULTS)
         self._cp_in = np.zeros(N_SENSORS)
         self._slice_in = np.full((N_SLICES_MAX, N_SLICE_ROWS), np.nan)
         self._o = dict(C_L=(0.0, 0.0), C_D=(0.0, 0.0), alpha=(0.0, 0.0), alpha_dot=(0.0, 0.0),
                        Cp=(np.zeros(N_SENSORS), np.zeros(N_SENSORS)),
                        xi=(np.zeros(N_LATENT_MAX), np.zeros(N_LATENT_MAX)), spread=0.0)
-        self._health = dict(innovation_rms=0.0, n_assimilated=0, cycle=0)
+        self._health = dict(innovation_rms=0.0, n_assimilated=0, cycle=0, n_rejected=0, rejected_total=0,
+                            ensemble_status=0, prior_inflation=1.0)
         self._card = dict(latent_dim=0, model_dt=0.0, card_digest="", card_summary="", n_slices=0,
                           slice_x=np.full(N_SLICES_MAX, np.nan), slice_node_x=np.full(N_SLICES_MAX, np.nan))
 
@@ -93,6 +95,7 @@ class LatentGustEstimator(Fmi2Slave):
         par("piv_file", String, "PIV: file (.npy float64 or float32 (crop_ny, crop_nx), physical vorticity on the "
             "card's crop nodes, NaN where not measured: body, shadow) the master writes before every doStep; the "
             "field is assimilated besides the pressure; empty: no PIV (not with slices)")
+        _robust_parameters(par)
         for i in range(N_SENSORS):
             self._reg(Real(f"Cp[{i + 1}]", causality=INP, start=0.0,
                            getter=lambda i=i: self._cp_in[i], setter=lambda v, i=i: self._set_cp(i, v),
@@ -129,6 +132,16 @@ class LatentGustEstimator(Fmi2Slave):
             "slice nodes)",
             lambda: self._health["n_assimilated"], Integer)
         out("cycle", "1", "forecast-analysis cycles done", lambda: self._health["cycle"], Integer)
+        out("n_rejected", "1", "health: readings dropped in the last cycle (innovation gate, stuck sensor); each "
+            "such cycle also returns fmi2Warning with the reason logged",
+            lambda: self._health["n_rejected"], Integer)
+        out("rejected_total", "1", "health: readings dropped since the start", lambda: self._health["rejected_total"],
+            Integer)
+        out("ensemble_status", "1", "health: 0 ok, 1 collapsed ensemble (latent spread below collapse_fraction * "
+            "sqrt(mean diag Q); fmi2Warning); a non-finite ensemble is fmi2Error",
+            lambda: self._health["ensemble_status"], Integer)
+        out("prior_inflation", "1", "health: the adaptive inflation factor of the last analysis (1: none)",
+            lambda: self._health["prior_inflation"])
 
         def calc(name, cls, desc, unit="1"):
             self._reg(cls(name, causality=CALC, variability=Fmi2Variability.fixed, initial=Fmi2Initial.calculated,
@@ -227,7 +240,9 @@ class LatentGustEstimator(Fmi2Slave):
                                      noise_variance_vorticity=p["noise_variance_vorticity"],
                                      piv=bool(p["piv_file"]),
                                      process_noise_variance=(float(p["process_noise_variance"])
-                                                             if p["process_noise_variance"] else None))
+                                                             if p["process_noise_variance"] else None),
+                                     **{k: (bool(p[k]) if isinstance(v, bool) else type(v)(p[k]))
+                                        for k, v in ROBUST_DEFAULTS.items()})
         model = load_model(folder)
         if model.n > N_LATENT_MAX:
             raise ConfigError("model latent_dim", model.n, f"≤ {N_LATENT_MAX} (the FMU's latent outputs)")
@@ -268,6 +283,8 @@ class LatentGustEstimator(Fmi2Slave):
                                    "writes it before every doStep")
         try:
             self._est.step(self._cp_in.copy(), sl, piv)
+            for msg in self._est.messages:  # dropped readings, a collapsed ensemble: fmi2Warning
+                self.log(msg, Fmi2Status.warning)
             self._publish()
             if self._est.k % self._p["vorticity_every"] == 0:
                 self._write_vorticity()
@@ -287,8 +304,10 @@ class LatentGustEstimator(Fmi2Slave):
         xi_m, xi_s = np.zeros(N_LATENT_MAX), np.zeros(N_LATENT_MAX)
         xi_m[:n], xi_s[:n] = s["xi"]
         self._o = dict(s, xi=(xi_m, xi_s))
-        self._health.update(innovation_rms=self._est.innovation_rms, n_assimilated=self._est.n_assimilated,
-                            cycle=self._est.k)
+        e = self._est
+        self._health.update(innovation_rms=e.innovation_rms, n_assimilated=e.n_assimilated, cycle=e.k,
+                            n_rejected=e.n_rejected + e.n_stuck, rejected_total=e.rejected_total,
+                            ensemble_status=e.status, prior_inflation=e.prior_inflation)
 
     def _write_vorticity(self) -> None:
         for key, field in (("vorticity_file", self._est.vorticity_mean),
@@ -301,6 +320,26 @@ class LatentGustEstimator(Fmi2Slave):
             os.replace(tmp, path)
 
 
+
+
+#: the issue-25 parameters (bad readings, divergence, calibration): name → default (EstimatorSettings')
+ROBUST_DEFAULTS = dict(innovation_gate=6.0, stuck_cycles=10, collapse_fraction=1e-3, adaptive_inflation="none",
+                       inflation_variance=1e-3, predictive_error=True)
+
+
+def _robust_parameters(par) -> None:
+    """Declare the ROBUST_DEFAULTS parameters (equations: estimator_fmu/README.md)."""
+    par("innovation_gate", Real, "reject a reading whose innovation exceeds this many predicted standard deviations "
+        "sqrt(var h(E_forecast) + Sigma_y) (normalised units); it counts as missing; 0: no gate")
+    par("stuck_cycles", Integer, "a reading bit-identical over this many consecutive cycles is a stuck sensor and "
+        "counts as missing; 0: off")
+    par("collapse_fraction", Real, "the ensemble is collapsed (fmi2Warning, ensemble_status 1) when its latent "
+        "spread falls below this fraction of sqrt(mean diag Q)")
+    par("adaptive_inflation", String, "'none', 'enkf_n' (finite-size EnKF-N, Bocquet 2011) or 'innovation' "
+        "(inflation from the innovation statistics, Desroziers 2005 / Miyoshi 2011)")
+    par("inflation_variance", Real, "'innovation': the variance allowed to the squared inflation per cycle")
+    par("predictive_error", Boolean, "the reported std of C_L, C_D, alpha, alpha_dot and Cp adds the card's "
+        "representation error of the head (observation_error.loads_variance, cp_variance) to the ensemble variance")
 
 
 def _parse_slices(text: str) -> tuple[float, ...]:

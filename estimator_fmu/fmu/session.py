@@ -22,12 +22,16 @@ import numpy as np
 
 from ..errors import ConfigError, ShapeError
 from ..fastpath import DenseStack, latent_dynamics, pressure_observation
-from ..filters import EnKF, Variant
+from ..errors import NonFiniteEnsembleError
+from ..filters import EnKF, Inflation, Variant, gate
 from ..models import HMM, InitialEnsemble, Observation
 from ..networks import LOADS_OUTPUTS
 from ..observations import column_vorticity, concat, masked_vorticity, slice_mask
 
 VARIANTS = {"auto": Variant.AUTO, "senkf": Variant.SENKF, "es": Variant.ES_ENKF}
+ADAPTIVE = {"none": Inflation.FIXED, "enkf_n": Inflation.ENKF_N, "innovation": Inflation.INNOVATION}
+#: health status codes (the FMU's ``ensemble_status``)
+OK, COLLAPSED = 0, 1
 #: physical output name → (loads-head slice name, normalisation name)
 LOADS = {"C_L": ("CL", "cl"), "C_D": ("CD", "cd"), "alpha": ("alpha", "alpha"), "alpha_dot": ("alphadot", "alpha_dot")}
 
@@ -60,6 +64,13 @@ class EstimatorSettings:
     noise_variance_vorticity: float = 1e-1
     piv: bool = False
     process_noise_variance: float | None = None  # None: the card's Q; a value v: Q = v·I (normalised latent units)
+    # -- bad readings, divergence, calibration (issue 25; equations in estimator_fmu/README.md) --
+    innovation_gate: float = 6.0  # reject |y − ȳ| > gate·√(var h(E_f) + Σ_y) (predicted σ); 0: off
+    stuck_cycles: int = 10  # a reading bit-identical over this many consecutive cycles is stuck: missing; 0: off
+    collapse_fraction: float = 1e-3  # collapsed: latent spread < fraction · √mean diag Q (a warning)
+    adaptive_inflation: str = "none"  # "none", "enkf_n" (filters.Inflation.ENKF_N), "innovation"
+    inflation_variance: float = 1e-3  # "innovation": variance allowed to ρ² per cycle
+    predictive_error: bool = True  # reported std² = ensemble variance + the card's loads_variance
 
     def __post_init__(self) -> None:
         if not (isinstance(self.ensemble_size, int) and 2 <= self.ensemble_size <= 100000):
@@ -90,6 +101,19 @@ class EstimatorSettings:
             raise ConfigError("piv", self.piv, "True or False")
         if self.piv and xs:
             raise ConfigError("piv", True, "no slices as well (a PIV field holds them): slices () or piv False")
+        for name in ("innovation_gate", "collapse_fraction"):
+            v = getattr(self, name)
+            if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0):
+                raise ConfigError(name, v, "a finite number ≥ 0 (0: off)")
+        if not (isinstance(self.stuck_cycles, int) and self.stuck_cycles >= 0):
+            raise ConfigError("stuck_cycles", self.stuck_cycles, "an integer ≥ 0 (0: off)")
+        if self.adaptive_inflation not in ADAPTIVE:
+            raise ConfigError("adaptive_inflation", self.adaptive_inflation, f"one of {sorted(ADAPTIVE)}")
+        v = self.inflation_variance
+        if not (isinstance(v, float | int) and math.isfinite(v) and v > 0):
+            raise ConfigError("inflation_variance", v, "a positive finite variance")
+        if not isinstance(self.predictive_error, bool):
+            raise ConfigError("predictive_error", self.predictive_error, "True or False")
 
 
 def cp_variances(model, settings: EstimatorSettings) -> np.ndarray:
@@ -150,13 +174,25 @@ class OnlineEstimator:
         obs = Observation(_SameEnsemble(obs.h), obs.d, obs.R, obs.blocks)
         self.hmm = HMM(dyn, obs, InitialEnsemble(mu + settings.initial_bias, settings.initial_variance),
                        dt=model.forecast.dt)
-        self.enkf = EnKF(variant=VARIANTS[settings.variant], inflation=settings.inflation, dtype=np.float64)
+        self.enkf = EnKF(variant=VARIANTS[settings.variant], inflation=settings.inflation, dtype=np.float64,
+                         adaptive=ADAPTIVE[settings.adaptive_inflation], rho2_variance=settings.inflation_variance)
         self.rng = np.random.default_rng(settings.seed)
         self.E = self.hmm.initial.sample(self.rng, M, np.float64)
         self.k = 0
         self._loads = DenseStack(model.loads, np.float64, M)
         self.innovation_rms = 0.0
         self.n_assimilated = 0
+        # health (issue 25): readings dropped this cycle and in all, ensemble status, messages
+        self.n_rejected = self.rejected_total = self.n_stuck = 0
+        self.status, self.collapsed_cycles, self.prior_inflation = OK, 0, 1.0
+        self.messages: list[str] = []
+        self._last_y, self._same = None, None
+        self._spread_floor = settings.collapse_fraction * float(np.sqrt(np.mean(np.diag(np.atleast_2d(Q)))))
+        err = model.loads_model_error if settings.predictive_error else None
+        self._rep_var = {q: (err[q] if err else 0.0) for q in LOADS}
+        cp_err = model.cp_model_error if settings.predictive_error else None
+        self._cp_rep_var = (np.zeros(len(model.sensor_fractions)) if cp_err is None
+                            else cp_err * np.asarray(model.card["normalisation"]["cp"]["std"], float) ** 2)
 
     @staticmethod
     def _with_slices(obs, model, settings):
@@ -212,29 +248,92 @@ class OnlineEstimator:
         """One cycle: forecast k−1 → k, analysis with the physical Cp (NaN = missing sensor) and,
         if the estimator has slices, their physical vorticity (k, ny) (NaN = missing node), or with
         PIV the physical field (ny, nx) (NaN = not measured)."""
-        y = self.observation_vector(cp, slices, piv)
+        y = self.observation_vector(np.asarray(cp, np.float64), slices, piv)
         k = self.k + 1
+        self.messages = []
+        y = self._drop_stuck(y, k)
         Ef = self.enkf.forecast(self.E, self.hmm.time(k - 1), self.hmm.dynamics, self.rng, k)
+        R = self.hmm.observation.R.variances
+        if np.any(~np.isnan(y)):
+            Y = self.hmm.observation.h(Ef)
+            bad = gate(Y, y, R, self.settings.innovation_gate)
+            self.n_rejected = int(bad.sum())
+            if self.n_rejected:
+                self.rejected_total += self.n_rejected
+                j = np.flatnonzero(bad)
+                self.messages.append(f"cycle {k}: {self.n_rejected} reading(s) rejected by the innovation gate "
+                                     f"(components {j[:5].tolist()}{'…' if j.size > 5 else ''}, first value "
+                                     f"{y[j[0]]:.6g} in network units)")
+                y = np.where(bad, np.nan, y)
+        else:
+            self.n_rejected = 0
         ok = ~np.isnan(y)
         if ok.any():
-            R = self.hmm.observation.R.variances[ok]
-            resid = (y[ok] - self.hmm.observation.h(Ef)[:, ok].mean(axis=0)) / np.sqrt(R)
-            self.innovation_rms = float(np.sqrt(np.mean(resid**2)))
+            resid = (y[ok] - self.hmm.observation.h(Ef)[:, ok].mean(axis=0)) / np.sqrt(R[ok])
+            with np.errstate(over="ignore"):  # a reading let through by a disabled gate may overflow
+                self.innovation_rms = float(np.sqrt(np.mean(resid**2)))
         else:
             self.innovation_rms = float("nan")
         self.E, info = self.enkf.analysis(Ef, y, self.hmm.observation, self.rng, k)
         self.n_assimilated = info.d_used
+        self.prior_inflation = info.inflation
         self.k = k
+        self._check_ensemble(k)
+
+    def _drop_stuck(self, y: np.ndarray, k: int) -> np.ndarray:
+        """Readings bit-identical to the previous cycle's for ``stuck_cycles`` cycles in a row are
+        treated as missing (a frozen sensor); the count is ``n_stuck``."""
+        n = self.settings.stuck_cycles
+        if self._same is None or self._same.shape != y.shape:
+            self._same = np.zeros(y.shape, int)
+        else:
+            self._same = np.where((y == self._last_y) & ~np.isnan(y), self._same + 1, 0)
+        self._last_y = y.copy()
+        stuck = (self._same >= n - 1) & ~np.isnan(y) if n > 0 else np.zeros(y.shape, bool)
+        self.n_stuck = int(stuck.sum())
+        if self.n_stuck:
+            self.messages.append(f"cycle {k}: {self.n_stuck} reading(s) unchanged for {n} cycles (stuck): "
+                                 f"treated as missing (components {np.flatnonzero(stuck)[:5].tolist()})")
+        return np.where(stuck, np.nan, y)
+
+    def _check_ensemble(self, k: int) -> None:
+        """Non-finite spread: NonFiniteEnsembleError (cannot go on). Collapsed (status COLLAPSED, a
+        message, i.e. an fmi2Warning): the latent spread below ``collapse_fraction`` · √mean diag Q, or
+        the whitened spread of the decoded Cp, √(mean_j var Ĉp_j / Σ_y,j), below ``collapse_fraction``
+        (a saturated decoder: members that differ but decode to one reading)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            spread = float(np.sqrt(np.mean(self.E.var(axis=0, ddof=1))))
+        if not np.isfinite(spread):
+            raise NonFiniteEnsembleError(k, "analysis ensemble spread", f"{spread} (the ensemble diverged)")
+        cp = self._loads_of(self.E)[:, LOADS_OUTPUTS["cp"]]
+        R = self.hmm.observation.R.variances[:cp.shape[1]]
+        obs_spread = float(np.sqrt(np.mean(cp.var(axis=0, ddof=1) / R)))
+        if spread < self._spread_floor or not obs_spread >= self.settings.collapse_fraction:
+            self.status = COLLAPSED
+            self.collapsed_cycles += 1
+            self.messages.append(f"cycle {k}: ensemble collapsed: latent spread {spread:.3g} (floor "
+                                 f"{self._spread_floor:.3g}), whitened Cp spread {obs_spread:.3g} (floor "
+                                 f"{self.settings.collapse_fraction:.3g})")
+        else:
+            self.status = OK
+
+    def _loads_of(self, E: np.ndarray) -> np.ndarray:
+        """The loads head on E (network units), cached on E's identity (step's check and summary)."""
+        if getattr(self, "_L_of", None) is not E:
+            self._L, self._L_of = np.array(self._loads(E), copy=True), E
+        return self._L
 
     def summary(self) -> dict[str, np.ndarray | float]:
-        """Physical means and standard deviations (ddof 1) of the loads, Cp and the latent state."""
-        L = self._loads(self.E)
+        """Physical means and standard deviations (ddof 1) of the loads, Cp and the latent state; with
+        ``predictive_error`` the loads' and Cp's σ² add the card's representation error of the head
+        (``loads_variance``; Cp: ``cp_variance`` · std²), the predictive spread of the truth."""
+        L = self._loads_of(self.E)
         out: dict = {}
-        for name, (sl, norm) in LOADS.items():
+        for name, (sl, norm) in LOADS.items():  # predictive σ² = ensemble variance + representation error
             v = self.model.denormalise(norm, L[:, LOADS_OUTPUTS[sl]][:, 0])
-            out[name] = (float(v.mean()), float(v.std(ddof=1)))
+            out[name] = (float(v.mean()), float(np.sqrt(v.var(ddof=1) + self._rep_var[name])))
         cp = self.model.denormalise("cp", L[:, LOADS_OUTPUTS["cp"]])
-        out["Cp"] = (cp.mean(axis=0), cp.std(axis=0, ddof=1))
+        out["Cp"] = (cp.mean(axis=0), np.sqrt(cp.var(axis=0, ddof=1) + self._cp_rep_var))
         out["xi"] = (self.E.mean(axis=0), self.E.std(axis=0, ddof=1))
         out["spread"] = float(np.sqrt(np.mean(self.E.var(axis=0, ddof=1))))
         return out

@@ -6,7 +6,8 @@
  * loads the original pythonfmu binary (same folder, "<modelIdentifier>_pythonfmu.so") with
  * RTLD_LOCAL and forwards every call, mapping fmi2Fatal and fmi2Discard to fmi2Error, in the
  * returned status and in the status of the messages passed to the host's logger. A call during
- * which the slave logged a message of status fmi2Error returns fmi2Error: the adapters report
+ * which the slave logged a message of status fmi2Error returns fmi2Error (one that logged only
+ * fmi2Warning messages returns fmi2Warning: a dropped reading, a collapsed ensemble); the adapters report
  * errors that way and never raise through pythonfmu (its exception path corrupts reference
  * counts: a later garbage collection crashes the host).
  * No physics, no Python: only status mapping. Built by orchestration/fmubuild/build.py. */
@@ -47,6 +48,7 @@ typedef struct {
 typedef struct {
     fmi2Component inner;
     int error_logged;            /* a message of status >= fmi2Error arrived during the current call */
+    int warning_logged;          /* a message of status fmi2Warning arrived during the current call */
     int host_logging;            /* the host's loggingOn: fmi2OK messages are passed on only then */
     fmi2CallbackFunctions host;  /* the host's callbacks */
     fmi2CallbackFunctions mine;  /* what the inner binary gets */
@@ -61,6 +63,7 @@ static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Statu
     Shim *s = (Shim *)env;
     if (s == NULL) return;
     if (status >= fmi2Error) s->error_logged = 1;
+    if (status == fmi2Warning) s->warning_logged = 1;
     if (s->host.logger == NULL || (status == fmi2OK && !s->host_logging)) return;
     if (status == fmi2Fatal || status == fmi2Discard) {
         status = fmi2Error;
@@ -161,9 +164,10 @@ static void *sym(const char *name) {
         static fn_t fn = NULL;                                                                \
         if (fn == NULL) fn = (fn_t)sym(#name);                                                \
         if (fn == NULL || c == NULL) return fmi2Error;                                        \
-        ((Shim *)c)->error_logged = 0;                                                        \
+        ((Shim *)c)->error_logged = ((Shim *)c)->warning_logged = 0;                          \
         fmi2Status rc_ = map(fn args);                                                       \
-        return (((Shim *)c)->error_logged && rc_ < fmi2Error) ? fmi2Error : rc_;              \
+        if (((Shim *)c)->error_logged && rc_ < fmi2Error) return fmi2Error;                   \
+        return (((Shim *)c)->warning_logged && rc_ == fmi2OK) ? fmi2Warning : rc_;            \
     }
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }

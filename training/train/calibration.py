@@ -1,0 +1,126 @@
+"""The loads head's representation error on the validation split (issue 25 §1) and how a card gets it.
+
+For each output q ∈ {C_L, C_D, α, α̇}: loads_variance[q] = mean over the validation snapshots of
+(L_q(E(ω, α̃, α̃̇)) − q_true)², physical units² — the error of the head at the *encoded truth*, which
+no filter can remove. The estimator adds it to the ensemble variance of q when it reports σ
+(``EstimatorSettings.predictive_error``), as it adds ``cp_variance`` to the sensor noise in Σ_y.
+
+``python -m training.train.calibration --model models/latentgust-cpu-v2 [--data DIR] [--write]``
+measures it on the card's ``split.validation`` and (``--write``) stores it in the card's
+``observation_error`` block, beside ``cp_variance``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+QUANTITIES = {"C_L": ("CL", "cl"), "C_D": ("CD", "cd"), "alpha": ("alpha", "alpha"),
+              "alpha_dot": ("alphadot", "alpha_dot")}
+
+
+def case_errors(model, vorticity: np.ndarray, loads: dict[str, np.ndarray], chunk: int = 50) -> dict[str, np.ndarray]:
+    """Per snapshot, the head's error L_q(E(truth)) − q_true (physical) of one case: ``vorticity`` (S, ny, nx)
+    physical, ``loads`` q → (S,) truth (α, α̇ feed the encoder when the model has kinematics)."""
+    import torch
+
+    from estimator_fmu.networks import LOADS_OUTPUTS
+
+    S = vorticity.shape[0]
+    for q in QUANTITIES:
+        if np.shape(loads[q]) != (S,):
+            raise ValueError(f"loads[{q!r}] has shape {np.shape(loads[q])}, expected ({S},) (one per snapshot)")
+    outs = []
+    with torch.no_grad():
+        for a in range(0, S, chunk):
+            w = torch.as_tensor(np.asarray(model.normalise("vorticity", vorticity[a:a + chunk]), np.float32)[:, None])
+            kin = None
+            if model.card["architecture"]["kinematics"]:
+                kin = torch.as_tensor(np.stack([model.normalise("alpha", loads["alpha"][a:a + chunk]),
+                                                model.normalise("alpha_dot", loads["alpha_dot"][a:a + chunk])], 1),
+                                      dtype=torch.float32)
+            outs.append(model.loads(model.encoder(w, kin)).double().numpy())
+    L = np.concatenate(outs)
+    return {q: np.asarray(model.denormalise(norm, L[:, LOADS_OUTPUTS[head]][:, 0]), float) - np.asarray(loads[q], float)
+            for q, (head, norm) in QUANTITIES.items()}
+
+
+def loads_variance(model, data: Path, ids: list[str]) -> dict:
+    """The observation_error entries: ``loads_variance`` (q → mean squared error over all snapshots of the
+    cases ``ids`` of ``data``/cases) with its units, split and definition."""
+    from solver_fmu.io import load_result
+
+    if not ids:
+        raise ValueError("ids: no cases to measure the representation error on")
+    sq = {q: 0.0 for q in QUANTITIES}
+    n = 0
+    for cid in ids:
+        r = load_result(Path(data) / "cases" / f"{cid}.nc")
+        truth = {"C_L": r.cl, "C_D": r.cd, "alpha": r.alpha, "alpha_dot": r.alpha_dot}
+        err = case_errors(model, np.asarray(r.vorticity, np.float32), {q: np.asarray(v, float) for q, v in truth.items()})
+        for q in QUANTITIES:
+            sq[q] += float(np.sum(err[q] ** 2))
+        n += err["C_L"].size
+    block = loads_block({q: sq[q] / n for q in QUANTITIES}, len(ids))
+    block.update(loads_n_snapshots=n, loads_source="training.train.calibration.loads_variance")
+    return block
+
+
+def loads_block(variance: dict[str, float], n_cases: int) -> dict:
+    return {"loads_variance": variance,
+            "loads_units": "physical: C_L, C_D (1), alpha (rad^2), alpha_dot ((rad U_inf/c)^2)",
+            "loads_split": "validation", "loads_n_cases": n_cases,
+            "loads_definition": "per output: mean over the validation snapshots of (loads_head(encoder(truth)) - "
+                                "truth)^2; the estimator adds it to the ensemble variance of that output"}
+
+
+def from_metrics(card: dict) -> dict:
+    """The same block from the card's stored validation metrics (``metrics.validation.<q>_rmse``, which
+    the training pipeline measures with this definition: the loads head at the encoded truth)."""
+    v = card["metrics"]["validation"]
+    keys = {"C_L": "cl_rmse", "C_D": "cd_rmse", "alpha": "alpha_rmse", "alpha_dot": "alpha_dot_rmse"}
+    block = loads_block({q: float(v[k]) ** 2 for q, k in keys.items()}, int(v["n_cases"]))
+    block["loads_source"] = "metrics.validation (training pipeline)"
+    return block
+
+
+def add_to_card(folder: Path, block: dict) -> dict:
+    """Write ``block`` into the card's observation_error (atomically, the card's own layout: key order
+    kept, indent 1); returns the new card."""
+    import os
+
+    path = Path(folder) / "card.json"
+    card = json.loads(path.read_text())
+    card.setdefault("observation_error", {}).update(block)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(card, indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return card
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", type=Path, required=True)
+    p.add_argument("--data", type=Path, default=None, help="dataset folder (default: the card's dataset.path)")
+    p.add_argument("--write", action="store_true", help="store the result in the card")
+    p.add_argument("--from-metrics", action="store_true", help="take it from the card's stored validation metrics "
+                   "instead of measuring (no dataset needed)")
+    a = p.parse_args(argv)
+    from estimator_fmu.artifact import load_model
+
+    model = load_model(a.model)
+    data = a.data or Path(model.card["dataset"]["path"])
+    block = (from_metrics(model.card) if a.from_metrics
+             else loads_variance(model, data, list(model.card["split"]["validation"])))
+    print(json.dumps(block, indent=1))
+    if a.write:
+        add_to_card(a.model, block)
+        print(f"written to {a.model / 'card.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -42,6 +42,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", choices=("steady", "rest"), default="steady", help="solver start (default steady)")
     p.add_argument("--substeps", type=int, default=0, help="solver substeps per cycle (0: from the CFL bound)")
     p.add_argument("--max-cases", type=int, default=None, help="metrics: only the first N test cases")
+    p.add_argument("--filter-seed", type=int, default=0, help="metrics: the estimator's seed")
+    p.add_argument("--configs", type=int, default=None, help="metrics: only the first N configurations "
+                   "(1: pressure, σ² = 1e-4)")
     p.set_defaults(func=cmd_experiments)
 
 
@@ -83,7 +86,8 @@ def cmd_experiments(args: argparse.Namespace) -> int:
     try:
         settings = Settings(model=args.model, fmus=args.fmus, data=args.data, fixed_model=args.fixed_model,
                             t_final=args.t_final, ensemble=args.ensemble, field_every=args.field_every,
-                            start=args.start, substeps=args.substeps, max_cases=args.max_cases)
+                            start=args.start, substeps=args.substeps, max_cases=args.max_cases,
+                            filter_seed=args.filter_seed, n_configs=args.configs)
     except ExperimentError as err:
         print(f"latentgust experiments: error: {err}", file=sys.stderr)
         return 2

@@ -52,6 +52,8 @@ class Settings:
     start: str = "steady"
     substeps: int = 0
     max_cases: int | None = None
+    filter_seed: int = 0  # the estimator's seed (metrics: the mean ± s.e. over seeds is over runs of this)
+    n_configs: int | None = None  # metrics: only the first N configurations (None: all)
 
     def __post_init__(self) -> None:
         if self.t_final is not None and not self.t_final > 0:

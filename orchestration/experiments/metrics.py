@@ -3,8 +3,13 @@
 per configuration: RMSE of C_L, C_D, α, α̇ (pooled over all cycles 1…K of all cases), ε mean
 (mean over cases of each case's mean over its snapshots) and worst case (largest case ε), the
 share of cycles with the truth inside mean ± 2σ per quantity (pooled), and the cycle time
-(median over cases of the per-cycle wall time, FMI included). Writes ``DIR/metrics.md`` and
-``DIR/metrics.json``; per-case records are cached in ``DIR/metrics/cache``."""
+(median over cases of the per-cycle wall time, FMI included); the calibration (issue 25,
+``orchestration.scores``): ±1σ coverage, spread–skill ratio, CRPS and the PIT (rank) histogram
+(figure ``DIR/metrics/rank_histogram.png``), pooled and over the gust window [t_LE, t_LE + 0.5],
+the per-case median |α error| there, and the readings the estimator dropped. One filter seed per
+run (``--filter-seed``); the issue's numbers are the mean ± s.e. over runs with seeds 0–3.
+Writes ``DIR/metrics.md`` and ``DIR/metrics.json``; per-case records are cached in
+``DIR/metrics/cache``."""
 
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..scores import add, finish, gust_window, sums
 from .common import Output, PrerequisiteMissingError, Settings, _jsonable, key_of
 from .runs import QUANTITIES
 
@@ -21,20 +27,29 @@ NAME = "metrics"
 #: configuration → estimator-case overrides (pressure only; the noise variances of experiment 5)
 CONFIGS = {"pressure, σ² = 1e-4": {"noise_variance": 1e-4}, "pressure, σ² = 1e-2": {"noise_variance": 1e-2},
            "pressure, σ² = 1e-1": {"noise_variance": 1e-1}}
-GOALS = {"C_L RMSE ≤ 5 % of its range": ("rmse_C_L_rel_range", 0.05, "le"),
-         "α RMSE ≤ 2°": ("rmse_alpha_deg", 2.0, "le"),
-         "coverage C_L ≥ 90 %": ("coverage_C_L", 0.9, "ge"), "coverage α ≥ 90 %": ("coverage_alpha", 0.9, "ge")}
+#: issue 25's goals (coverage in [90, 99] %, spread–skill in [0.8, 1.2], α RMSE ≤ 2°) plus the C_L RMSE one
+GOALS = {"C_L RMSE ≤ 5 % of its range": ("rmse_C_L_rel_range", (None, 0.05)),
+         "α RMSE ≤ 2°": ("rmse_alpha_deg", (None, 2.0)),
+         **{f"±2σ coverage {q} in [90, 99] %": (f"coverage_{q}", (0.90, 0.99)) for q in QUANTITIES},
+         **{f"spread–skill {q} in [0.8, 1.2]": (f"spread_skill_{q}", (0.8, 1.2)) for q in QUANTITIES}}
 
 
 def case_record(res) -> dict:
     """What the table needs from one estimated case (cycles 1…K; t = 0 carries no reading)."""
     sl = slice(1, None)
     rec = {"n": int(len(res.t) - 1), "per_step_ms": float(res.timings.get("per_step_ms", float("nan")))}
+    win = gust_window(np.asarray(res.t)[sl], float(res.case.t0))
     for q in QUANTITIES:
-        d = np.asarray(res.estimate[f"{q}_mean"][sl]) - np.asarray(res.truth[q][sl])
-        inside = np.abs(d) <= 2 * np.asarray(res.estimate[f"{q}_std"][sl])
-        rec[q] = {"sse": float(np.sum(d**2)), "inside": int(np.sum(inside)),
-                  "min": float(np.min(res.truth[q][sl])), "max": float(np.max(res.truth[q][sl]))}
+        m, s, x = (np.asarray(a)[sl] for a in (res.estimate[f"{q}_mean"], res.estimate[f"{q}_std"], res.truth[q]))
+        d = m - x
+        rec[q] = {"sse": float(np.sum(d**2)), "inside": int(np.sum(np.abs(d) <= 2 * s)),
+                  "min": float(np.min(x)), "max": float(np.max(x)), "cal": sums(m, s, x),
+                  "cal_gust": sums(m[win], s[win], x[win])}
+    rec["gust_alpha_median_abs"] = (float(np.median(np.abs(res.estimate["alpha_mean"][sl][win] - res.truth["alpha"][sl][win])))
+                                    if win.any() else float("nan"))
+    rec["n_rejected"] = int(np.sum(res.estimate.get("n_rejected", [0])))
+    rec["n_readings"] = int(np.isfinite(np.asarray(res.readings)[sl]).sum())
+    rec["collapsed"] = int(np.count_nonzero(np.asarray(res.estimate.get("ensemble_status", [0])) == 1))
     eps = []
     for tf, ef in zip(res.true_fields, res.est_fields, strict=True):
         n = np.linalg.norm(tf)
@@ -55,6 +70,20 @@ def aggregate(records: dict[str, dict]) -> dict:
     hi = max(r["C_L"]["max"] for r in records.values())
     row["rmse_C_L_rel_range"] = row["rmse_C_L"] / (hi - lo) if hi > lo else float("nan")
     row["rmse_alpha_deg"] = math.degrees(row["rmse_alpha"])
+    for q in QUANTITIES:
+        cal, gust = None, None
+        for r in records.values():
+            cal, gust = add(cal, r[q]["cal"]), add(gust, r[q]["cal_gust"])
+        c, g = finish(cal), finish(gust)
+        row.update({f"coverage1_{q}": c["coverage_1sigma"], f"spread_skill_{q}": c["spread_skill"],
+                    f"crps_{q}": c["crps"], f"pit_{q}": c["pit"], f"gust_coverage1_{q}": g["coverage_1sigma"],
+                    f"gust_coverage_{q}": g["coverage_2sigma"], f"gust_spread_skill_{q}": g["spread_skill"],
+                    f"gust_crps_{q}": g["crps"], f"gust_rmse_{q}": g["rmse"]})
+    med = [r["gust_alpha_median_abs"] for r in records.values() if math.isfinite(r["gust_alpha_median_abs"])]
+    row["gust_alpha_median_abs_deg"] = math.degrees(float(np.median(med))) if med else float("nan")
+    n_read = sum(r["n_readings"] for r in records.values())
+    row["dropped_share"] = sum(r["n_rejected"] for r in records.values()) / n_read if n_read else float("nan")
+    row["collapsed_cycles"] = sum(r["collapsed"] for r in records.values())
     per_case = {c: float(np.mean(r["epsilon"])) for c, r in records.items() if r["epsilon"]}
     row["epsilon_mean"] = float(np.mean(list(per_case.values()))) if per_case else float("nan")
     worst = max(per_case, key=per_case.get) if per_case else None
@@ -91,7 +120,9 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
     est = settings.fmu("Estimator")
     cache = out.cache
     table = {}
-    for label, over in CONFIGS.items():
+    configs = dict(list(CONFIGS.items())[:settings.n_configs])
+    for label, over in configs.items():
+        over = dict(over, filter_seed=settings.filter_seed)
         records = {}
         for cid in ids:
             path = data / "cases" / f"{cid}.nc"
@@ -105,11 +136,12 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
 
             progress(f"  {NAME}: {label}: {cid}")
             key = key_of(card=digest, file=str(path.resolve()), mtime=path.stat().st_mtime_ns, over=over,
-                         M=settings.ensemble, every=settings.field_every, t_final=settings.t_final)
-            records[cid] = cache.piece(f"{slug(label)}_{cid}", key, compute)
+                         M=settings.ensemble, every=settings.field_every, t_final=settings.t_final, record=2)
+            records[cid] = cache.piece(f"{slug(label)}_s{settings.filter_seed}_{cid}", key, compute)
         table[label] = aggregate(records)
     result = {"model": str(settings.model), "card_digest": digest, "dataset": str(data), "test_cases": ids,
-              "configs": CONFIGS, "table": table, "goals": goals(table)}
+              "configs": configs, "filter_seed": settings.filter_seed, "table": table, "goals": goals(table)}
+    rank_histogram(table, out)
     top = out.folder.parent
     from solver_fmu.files import atomic_path, write_json_atomic
 
@@ -122,10 +154,32 @@ def run(settings: Settings, out: Output, progress=print) -> dict:
 def goals(table: dict) -> dict:
     row = next(iter(table.values()))
     out = {}
-    for text, (key, limit, how) in GOALS.items():
+    for text, (key, (lo, hi)) in GOALS.items():
         v = row[key]
-        out[text] = {"value": v, "holds": bool(v <= limit if how == "le" else v >= limit)}
+        out[text] = {"value": v, "holds": bool((lo is None or v >= lo) and (hi is None or v <= hi))}
     return out
+
+
+def rank_histogram(table: dict, out: Output) -> None:
+    """PIT (rank) histogram of each quantity's Gaussian predictive, first configuration: flat = calibrated."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    label, row = next(iter(table.items()))
+    fig, axes = plt.subplots(1, len(QUANTITIES), figsize=(3.2 * len(QUANTITIES), 2.8), sharey=True)
+    for ax, q in zip(axes, QUANTITIES, strict=True):
+        pit = np.asarray(row[f"pit_{q}"])
+        ax.bar((np.arange(pit.size) + 0.5) / pit.size, pit, width=1.0 / pit.size, edgecolor="k")
+        ax.axhline(1.0 / pit.size, color="r", lw=1)
+        ax.set_title(f"{q}: spread/skill {row[f'spread_skill_{q}']:.2f}", fontsize=9)
+        ax.set_xlabel("Φ((truth − mean)/σ)")
+    axes[0].set_ylabel("share of cycles")
+    fig.suptitle(f"rank (PIT) histograms, test split, {label}", fontsize=10)
+    fig.tight_layout()
+    out.figure(fig, "rank_histogram")
+    plt.close(fig)
 
 
 def markdown(result: dict) -> str:
@@ -140,6 +194,13 @@ def markdown(result: dict) -> str:
         lines.append(f"| {label} | {r['rmse_C_L']:.4f} ({100 * r['rmse_C_L_rel_range']:.1f} %) | {r['rmse_C_D']:.4f} | "
                      f"{r['rmse_alpha_deg']:.2f} | {r['rmse_alpha_dot']:.4f} | {r['epsilon_mean']:.3f} | "
                      f"{r['epsilon_worst']:.3f} ({r['epsilon_worst_case']}) | {cov} | {r['cycle_ms']:.2f} |")
+    lines += ["", "| configuration | ±1σ coverage C_L / C_D / α / α̇ | spread–skill | CRPS | gust window: ±2σ coverage | "
+              "gust spread–skill | gust median abs α error (°) | readings dropped |", "|---|---|---|---|---|---|---|---|"]
+    for label, r in result["table"].items():
+        f = (lambda key, fmt="{:.2f}": " / ".join(fmt.format(r[f"{key}_{q}"]) for q in QUANTITIES))
+        lines.append(f"| {label} | {f('coverage1', '{:.0%}')} | {f('spread_skill')} | {f('crps', '{:.3g}')} | "
+                     f"{f('gust_coverage', '{:.0%}')} | {f('gust_spread_skill')} | {r['gust_alpha_median_abs_deg']:.2f} | "
+                     f"{100 * r['dropped_share']:.3f} % |")
     lines += ["", "Goals (first configuration): " + "; ".join(
         f"{k}: {'holds' if v['holds'] else 'MISSED'} ({v['value']:.4g})" for k, v in result["goals"].items())]
     return "\n".join(lines) + "\n"

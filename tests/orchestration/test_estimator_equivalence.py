@@ -53,7 +53,9 @@ def test_fmu_equals_library_enkf(fmus, model_path, model_error):
              + [f"xi_mean[{i}]" for i in range(1, n + 1)])
     rows = []
     with FMU(fmus["estimator"], "e") as e:
-        e.initialize({"model_path": str(model_path), "ensemble_size": M, "seed": SEED, "model_error": model_error})
+        # the gate and the stuck detector off: the reference is the bare EnKF (they are tested in test_bad_reading_fmu)
+        e.initialize({"model_path": str(model_path), "ensemble_size": M, "seed": SEED, "model_error": model_error,
+                      "innovation_gate": 0.0, "stuck_cycles": 0})
         h = e.real(["model_dt"])[0]
         for k, y in enumerate(ys):
             e.set(dict(zip(CP, y, strict=True)))

@@ -15,10 +15,9 @@ Imports only numpy, torch and safetensors (no pickles anywhere).
 
 from __future__ import annotations
 
-import math
-
 import copy
 import json
+import math
 import os
 import shutil
 import uuid

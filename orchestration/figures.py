@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import sys
-
 import math
+import sys
 from pathlib import Path
 
 import numpy as np

@@ -20,9 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, ShapeError
+from ..errors import ConfigError, NonFiniteEnsembleError, ShapeError
 from ..fastpath import DenseStack, latent_dynamics, pressure_observation
-from ..errors import NonFiniteEnsembleError
 from ..filters import EnKF, Inflation, Variant, gate
 from ..models import HMM, InitialEnsemble, Observation
 from ..networks import LOADS_OUTPUTS
@@ -256,6 +255,8 @@ class OnlineEstimator:
         R = self.hmm.observation.R.variances
         if np.any(~np.isnan(y)):
             Y = self.hmm.observation.h(Ef)
+            with np.errstate(over="ignore", invalid="ignore"):  # |z| of each reading (diagnostics; NaN: missing)
+                self.innovation_z = np.abs(y - Y.mean(axis=0)) / np.sqrt(Y.var(axis=0, ddof=1) + R)
             bad = gate(Y, y, R, self.settings.innovation_gate)
             self.n_rejected = int(bad.sum())
             if self.n_rejected:
@@ -267,6 +268,7 @@ class OnlineEstimator:
                 y = np.where(bad, np.nan, y)
         else:
             self.n_rejected = 0
+            self.innovation_z = np.full(y.shape, np.nan)
         ok = ~np.isnan(y)
         if ok.any():
             resid = (y[ok] - self.hmm.observation.h(Ef)[:, ok].mean(axis=0)) / np.sqrt(R[ok])

@@ -39,12 +39,15 @@ def run_case(model, src, ys: np.ndarray, **settings) -> dict:
 
     est = OnlineEstimator(model, EstimatorSettings(**settings))
     out = {q: np.zeros((len(ys), 2)) for q in QUANTITIES}
+    z = []
     for k, y in enumerate(ys):
         est.step(y)
+        z.append(est.innovation_z)
         s = est.summary()
         for q in QUANTITIES:
             out[q][k] = s[q]
     out["rejected"] = est.rejected_total
+    out["z"] = np.concatenate(z)
     out["collapsed"] = est.collapsed_cycles
     return out
 
@@ -66,7 +69,7 @@ def evaluate(model_dir: Path, data: Path, ids: list[str], seeds=(0, 1, 2, 3), no
     for seed in seeds:
         pooled = {q: None for q in QUANTITIES}
         gust = {q: None for q in QUANTITIES}
-        dropped, n_read, collapsed, med = 0, 0, 0, []
+        dropped, n_read, collapsed, med, zs = 0, 0, 0, [], []
         for cid, (src, ys) in cases.items():
             r = run_case(model, src, ys, ensemble_size=ensemble_size, noise_variance_cp=noise_variance, seed=seed,
                          **overrides)
@@ -79,12 +82,15 @@ def evaluate(model_dir: Path, data: Path, ids: list[str], seeds=(0, 1, 2, 3), no
             if win.any():
                 med.append(float(np.median(np.abs(r["alpha"][win, 0] - src.loads["alpha"][1:][win]))))
             dropped += r["rejected"]
+            zs.append(r["z"][np.isfinite(r["z"])])
             n_read += int(np.isfinite(ys).sum())
             collapsed += r["collapsed"]
             if progress:
                 progress(f"seed {seed} {cid}")
         row = {q: finish(pooled[q]) for q in QUANTITIES}
         row.update({f"gust_{q}": finish(gust[q]) for q in QUANTITIES})
+        zs = np.concatenate(zs)
+        row.update({f"share_z_above_{g}": float(np.mean(zs > g)) for g in (4, 5, 6, 7, 8, 10)})
         row.update(dropped_share=dropped / max(n_read, 1), collapsed=collapsed,
                    gust_alpha_median_abs_deg=math.degrees(float(np.median(med))) if med else float("nan"))
         per_seed.append(row)

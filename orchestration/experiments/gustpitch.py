@@ -94,7 +94,8 @@ def main(argv=None) -> int:
     inside, outside = [], []
     for cid in list(model.card["split"][a.split])[:a.max_cases]:
         src = ReplaySource.from_file(data / "cases" / f"{cid}.nc")
-        rows, win = analyse_case(model, src, readings(src, model.card, 1e-4), EstimatorSettings(ensemble_size=a.ensemble))
+        settings = EstimatorSettings(ensemble_size=a.ensemble)
+        rows, win = analyse_case(model, src, readings(src, model.card, 1e-4), settings)
         inside += [r for r, w in zip(rows, win, strict=True) if w]
         outside += [r for r, w in zip(rows, win, strict=True) if not w]
     out = {part: {k: float(np.median([r[k] for r in rows])) for k in rows[0]}

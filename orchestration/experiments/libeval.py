@@ -116,18 +116,20 @@ def summarise(per_seed: list[dict]) -> dict:
 
 
 def table(summary: dict) -> str:
-    lines = ["| quantity | RMSE | ±1σ | ±2σ | spread/skill | CRPS | gust ±2σ | gust spread/skill |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| quantity | RMSE | ±1σ | ±2σ | spread/skill | CRPS | gust ±2σ | gust spread/skill |",
+             "|---|---|---|---|---|---|---|---|"]
     for q in QUANTITIES:
         a, g = summary[q], summary[f"gust_{q}"]
         scale = 180 / math.pi if q == "alpha" else 1.0
-        lines.append(f"| {q}{' (°)' if q == 'alpha' else ''} | {a['rmse'][0] * scale:.4g} ± {a['rmse'][1] * scale:.2g} | "
+        name = f"{q}{' (°)' if q == 'alpha' else ''}"
+        lines.append(f"| {name} | {a['rmse'][0] * scale:.4g} ± {a['rmse'][1] * scale:.2g} | "
                      f"{100 * a['coverage_1sigma'][0]:.1f} ± {100 * a['coverage_1sigma'][1]:.1f} % | "
                      f"{100 * a['coverage_2sigma'][0]:.1f} ± {100 * a['coverage_2sigma'][1]:.1f} % | "
                      f"{a['spread_skill'][0]:.3f} ± {a['spread_skill'][1]:.3f} | {a['crps'][0] * scale:.4g} | "
                      f"{100 * g['coverage_2sigma'][0]:.1f} % | {g['spread_skill'][0]:.3f} |")
+    med = summary["gust_alpha_median_abs_deg"]
     lines.append(f"\ndropped {100 * summary['dropped_share'][0]:.3f} % of readings; collapsed cycles "
-                 f"{summary['collapsed'][0]:.0f}; gust-window median |α error| {summary['gust_alpha_median_abs_deg'][0]:.2f}"
-                 f" ± {summary['gust_alpha_median_abs_deg'][1]:.2f}°")
+                 f"{summary['collapsed'][0]:.0f}; gust-window median |α error| {med[0]:.2f} ± {med[1]:.2f}°")
     return "\n".join(lines)
 
 

@@ -45,8 +45,8 @@ def case_record(res) -> dict:
         rec[q] = {"sse": float(np.sum(d**2)), "inside": int(np.sum(np.abs(d) <= 2 * s)),
                   "min": float(np.min(x)), "max": float(np.max(x)), "cal": sums(m, s, x),
                   "cal_gust": sums(m[win], s[win], x[win])}
-    rec["gust_alpha_median_abs"] = (float(np.median(np.abs(res.estimate["alpha_mean"][sl][win] - res.truth["alpha"][sl][win])))
-                                    if win.any() else float("nan"))
+    da = np.asarray(res.estimate["alpha_mean"])[sl][win] - np.asarray(res.truth["alpha"])[sl][win]
+    rec["gust_alpha_median_abs"] = float(np.median(np.abs(da))) if win.any() else float("nan")
     rec["n_rejected"] = int(np.sum(res.estimate.get("n_rejected", [0])))
     rec["n_readings"] = int(np.isfinite(np.asarray(res.readings)[sl]).sum())
     rec["collapsed"] = int(np.count_nonzero(np.asarray(res.estimate.get("ensemble_status", [0])) == 1))
@@ -194,12 +194,17 @@ def markdown(result: dict) -> str:
         lines.append(f"| {label} | {r['rmse_C_L']:.4f} ({100 * r['rmse_C_L_rel_range']:.1f} %) | {r['rmse_C_D']:.4f} | "
                      f"{r['rmse_alpha_deg']:.2f} | {r['rmse_alpha_dot']:.4f} | {r['epsilon_mean']:.3f} | "
                      f"{r['epsilon_worst']:.3f} ({r['epsilon_worst_case']}) | {cov} | {r['cycle_ms']:.2f} |")
-    lines += ["", "| configuration | ±1σ coverage C_L / C_D / α / α̇ | spread–skill | CRPS | gust window: ±2σ coverage | "
-              "gust spread–skill | gust median abs α error (°) | readings dropped |", "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| configuration | ±1σ coverage C_L / C_D / α / α̇ | spread–skill | CRPS | gust window: ±2σ "
+              "coverage | gust spread–skill | gust median abs α error (°) | readings dropped |",
+              "|---|---|---|---|---|---|---|---|"]
+
+    def per_q(r, key, fmt="{:.2f}"):
+        return " / ".join(fmt.format(r[f"{key}_{q}"]) for q in QUANTITIES)
+
     for label, r in result["table"].items():
-        f = (lambda key, fmt="{:.2f}": " / ".join(fmt.format(r[f"{key}_{q}"]) for q in QUANTITIES))
-        lines.append(f"| {label} | {f('coverage1', '{:.0%}')} | {f('spread_skill')} | {f('crps', '{:.3g}')} | "
-                     f"{f('gust_coverage', '{:.0%}')} | {f('gust_spread_skill')} | {r['gust_alpha_median_abs_deg']:.2f} | "
+        lines.append(f"| {label} | {per_q(r, 'coverage1', '{:.0%}')} | {per_q(r, 'spread_skill')} | "
+                     f"{per_q(r, 'crps', '{:.3g}')} | {per_q(r, 'gust_coverage', '{:.0%}')} | "
+                     f"{per_q(r, 'gust_spread_skill')} | {r['gust_alpha_median_abs_deg']:.2f} | "
                      f"{100 * r['dropped_share']:.3f} % |")
     lines += ["", "Goals (first configuration): " + "; ".join(
         f"{k}: {'holds' if v['holds'] else 'MISSED'} ({v['value']:.4g})" for k, v in result["goals"].items())]

@@ -60,7 +60,8 @@ def loads_variance(model, data: Path, ids: list[str]) -> dict:
     for cid in ids:
         r = load_result(Path(data) / "cases" / f"{cid}.nc")
         truth = {"C_L": r.cl, "C_D": r.cd, "alpha": r.alpha, "alpha_dot": r.alpha_dot}
-        err = case_errors(model, np.asarray(r.vorticity, np.float32), {q: np.asarray(v, float) for q, v in truth.items()})
+        err = case_errors(model, np.asarray(r.vorticity, np.float32),
+                          {q: np.asarray(v, float) for q, v in truth.items()})
         for q in QUANTITIES:
             sq[q] += float(np.sum(err[q] ** 2))
         n += err["C_L"].size

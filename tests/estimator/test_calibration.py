@@ -88,3 +88,16 @@ def test_gust_window_starts_when_the_gust_reaches_the_leading_edge():
     t = np.arange(0, 3, 0.024)
     w = gust_window(t, t0=0.5)
     assert math.isclose(t[w][0], 1.3, abs_tol=0.024) and math.isclose(t[w][-1], 1.8, abs_tol=0.024)
+
+
+def test_filter_residual_is_the_error_variance_the_spread_does_not_hold():
+    from training.train.calibration import filter_residual
+
+    seed = {q: {"rmse": 2.0, "spread_skill": 0.5} for q in ("C_L", "C_D", "alpha", "alpha_dot")}
+    run = {"per_seed": [seed, dict(seed, C_L={"rmse": 1.0, "spread_skill": 1.5})], "cases": ["a", "b"], "seeds": [0, 1],
+           "settings": {"predictive_error": False}}
+    block = filter_residual(run)
+    assert block["loads_variance"]["C_D"] == pytest.approx(4.0 * 0.75)
+    assert block["loads_variance"]["C_L"] == pytest.approx((3.0 + 0.0) / 2)  # an over-spread seed adds 0
+    with pytest.raises(ValueError, match="predictive_error"):
+        filter_residual(dict(run, settings={}))

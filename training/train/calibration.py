@@ -1,9 +1,13 @@
 """The loads head's representation error on the validation split (issue 25 §1) and how a card gets it.
 
-For each output q ∈ {C_L, C_D, α, α̇}: loads_variance[q] = mean over the validation snapshots of
+For each output q ∈ {C_L, C_D, α, α̇}: :func:`loads_variance` = mean over the validation snapshots of
 (L_q(E(ω, α̃, α̃̇)) − q_true)², physical units² — the error of the head at the *encoded truth*, which
-no filter can remove. The estimator adds it to the ensemble variance of q when it reports σ
-(``EstimatorSettings.predictive_error``), as it adds ``cp_variance`` to the sensor noise in Σ_y.
+no filter can remove; :func:`filter_residual` = the part of the filter's own error on validation that
+its ensemble spread does not hold (RMSE² − mean σ²_ens). The estimator adds the card's
+``loads_variance`` to the ensemble variance of q when it reports σ (``EstimatorSettings.predictive_error``),
+as it adds ``cp_variance`` to the sensor noise in Σ_y. On the shipped v2 the encoded-truth error is
+smaller than the filter's unexplained error (docs/estimator-verification.md), so its card holds the
+filter residual, with the encoded-truth values beside it (``loads_variance_encoded``).
 
 ``python -m training.train.calibration --model models/latentgust-cpu-v2 [--data DIR] [--write]``
 measures it on the card's ``split.validation`` and (``--write``) stores it in the card's
@@ -88,6 +92,24 @@ def from_metrics(card: dict) -> dict:
     return block
 
 
+def filter_residual(libeval: dict) -> dict:
+    """The block from a validation run of ``orchestration.experiments.libeval`` (its JSON, settings
+    without ``predictive_error``): per output, the mean over seeds of RMSE² − mean σ²_ens = RMSE²(1 − r²),
+    r the spread–skill ratio — the variance of the filter's error that its ensemble spread does not
+    hold. Added to σ²_ens it makes the pooled spread–skill ratio 1 on validation."""
+    if libeval["settings"].get("predictive_error", True):
+        raise ValueError("libeval: run with --set predictive_error=false (the spread must be the ensemble's)")
+    var = {q: float(np.mean([max(0.0, s[q]["rmse"] ** 2 * (1.0 - s[q]["spread_skill"] ** 2))
+                             for s in libeval["per_seed"]])) for q in QUANTITIES}
+    block = loads_block(var, len(libeval["cases"]))
+    block.update(loads_source="orchestration.experiments.libeval on the validation split, seeds "
+                              f"{libeval['seeds']}, settings {libeval['settings']}",
+                 loads_definition="per output: pooled over the validation cycles of the filter runs, mean (mean - "
+                                  "truth)^2 minus mean ensemble variance (>= 0); the estimator adds it to the "
+                                  "ensemble variance of that output")
+    return block
+
+
 def add_to_card(folder: Path, block: dict) -> dict:
     """Write ``block`` into the card's observation_error (atomically, the card's own layout: key order
     kept, indent 1); returns the new card."""
@@ -109,6 +131,9 @@ def main(argv=None) -> int:
     p.add_argument("--write", action="store_true", help="store the result in the card")
     p.add_argument("--from-metrics", action="store_true", help="take it from the card's stored validation metrics "
                    "instead of measuring (no dataset needed)")
+    p.add_argument("--from-libeval", type=Path, default=None, help="the filter's residual variance from a libeval "
+                   "JSON of the validation split (filter_residual); the encoded-truth error is kept as "
+                   "loads_variance_encoded")
     a = p.parse_args(argv)
     from estimator_fmu.artifact import load_model
 
@@ -116,6 +141,10 @@ def main(argv=None) -> int:
     data = a.data or Path(model.card["dataset"]["path"])
     block = (from_metrics(model.card) if a.from_metrics
              else loads_variance(model, data, list(model.card["split"]["validation"])))
+    if a.from_libeval is not None:
+        enc = block["loads_variance"]
+        block = filter_residual(json.loads(a.from_libeval.read_text()))
+        block["loads_variance_encoded"] = enc
     print(json.dumps(block, indent=1))
     if a.write:
         add_to_card(a.model, block)

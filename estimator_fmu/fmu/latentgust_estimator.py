@@ -323,7 +323,7 @@ class LatentGustEstimator(Fmi2Slave):
 
 
 #: the issue-25 parameters (bad readings, divergence, calibration): name → default (EstimatorSettings')
-ROBUST_DEFAULTS = dict(innovation_gate=6.0, stuck_cycles=10, collapse_fraction=1e-3, adaptive_inflation="none",
+ROBUST_DEFAULTS = dict(innovation_gate=15.0, stuck_cycles=10, collapse_fraction=1e-3, adaptive_inflation="none",
                        inflation_variance=1e-3, predictive_error=True)
 
 

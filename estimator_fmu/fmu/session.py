@@ -64,7 +64,7 @@ class EstimatorSettings:
     piv: bool = False
     process_noise_variance: float | None = None  # None: the card's Q; a value v: Q = v·I (normalised latent units)
     # -- bad readings, divergence, calibration (issue 25; equations in estimator_fmu/README.md) --
-    innovation_gate: float = 6.0  # reject |y − ȳ| > gate·√(var h(E_f) + Σ_y) (predicted σ); 0: off
+    innovation_gate: float = 15.0  # reject |y − ȳ| > gate·√(var h(E_f) + Σ_y) (predicted σ); 0: off
     stuck_cycles: int = 10  # a reading bit-identical over this many consecutive cycles is stuck: missing; 0: off
     collapse_fraction: float = 1e-3  # collapsed: latent spread < fraction · √mean diag Q (a warning)
     adaptive_inflation: str = "none"  # "none", "enkf_n" (filters.Inflation.ENKF_N), "innovation"

@@ -232,7 +232,7 @@ ESTIMATOR: tuple[Signal, ...] = (
        flag="--center-perturbations"),
     # -- bad readings, divergence, calibration (issue 25; equations in estimator_fmu/README.md) --
     _p("innovation_gate", "Real", "1", "reject a reading whose innovation exceeds this many predicted standard "
-       "deviations sqrt(var h(E_forecast) + Sigma_y) (normalised units); it counts as missing; 0: no gate", 15.0,
+       "deviations sqrt(var h(E_forecast) + Sigma_y) (normalised units); it counts as missing; 0: no gate", 100.0,
        range=NONNEGATIVE, setting="innovation_gate"),
     _p("stuck_cycles", "Integer", "1", "a reading bit-identical over this many consecutive cycles is a stuck sensor "
        "and counts as missing; 0: off", 10, range=Range(0, None), setting="stuck_cycles"),

@@ -8,7 +8,7 @@ four fixes to what pythonfmu writes:
 1. ``binaries/linux64/<id>.so`` becomes the status shim (``fmi2_shim.c``, compiled here with
    ``$CC``/``cc``), which loads the pythonfmu binary (renamed ``<id>_pythonfmu.so``) and maps its
    fmi2Fatal (any Python exception) and fmi2Discard (``do_step`` returned False) to fmi2Error,
-   returns fmi2Error for a call that logged an error, loads libpython in a non-Python host, and
+   returns fmi2Error for a call that logged an error, loads libpython (by its soname) in a non-Python host, and
    neutralises pythonfmu's double release of its ``pyState`` at exit (offset found with ``nm``);
    the win64 binary is dropped (no shim for it: the FMUs are linux64 only);
 2. units: ``<UnitDefinitions>`` and a ``unit`` on every Real, from the adapter's ``units``;
@@ -69,8 +69,9 @@ def _compile_shim(out: Path, pystate_offset: int | None = None) -> Path:
     lib = out / "shim.so"
     import sysconfig
 
-    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
-    libpython = str(Path(libdir) / soname) if libdir and soname else "libpython3.so"
+    # the soname only (no path of the build machine): the host's loader finds it (ld.so.cache,
+    # LD_LIBRARY_PATH); $LATENTGUST_LIBPYTHON overrides it at run time
+    libpython = sysconfig.get_config_var("INSTSONAME") or "libpython3.so"
     defs = [f'-DLIBPYTHON="{libpython}"']
     if pystate_offset is not None:
         defs.append(f"-DPYSTATE_OFFSET={pystate_offset:#x}")
@@ -91,8 +92,29 @@ def _stage_package(package: str, dest: Path) -> Path:
 XSD_SPECIAL = {"nan": "NaN", "inf": "INF", "-inf": "-INF"}
 
 
-def _patch_description(xml: bytes, units: dict[str, str]) -> bytes:
+#: DefaultExperiment of both Python units: the Fig. 5 duration; the step is the unit's fixed one
+DEFAULT_STOP, DEFAULT_STEP = 6.0, 0.024
+
+
+def _default_step(ident: str, model: Path | None) -> float:
+    """The solver's ``communication_step`` default; the estimator's bundled model Δt, else the
+    shipped models' 0.024 (a model_path model with another Δt needs the host's step set to it)."""
+    import json
+
+    if model is not None:
+        return float(json.loads((Path(model) / "card.json").read_text())["forecast"]["dt"])
+    if ident == SOLVER[3]:
+        from latentgust_contract.signals import SOLVER as SIGNALS
+
+        return float(next(s.default for s in SIGNALS if s.name == "communication_step"))
+    return DEFAULT_STEP
+
+
+def _patch_description(xml: bytes, units: dict[str, str], step: float | None = None) -> bytes:
     root = ET.fromstring(xml)
+    if step is not None and root.find("DefaultExperiment") is None:  # before ModelVariables (FMI 2 schema order)
+        ex = ET.Element("DefaultExperiment", startTime="0.0", stopTime=repr(DEFAULT_STOP), stepSize=repr(step))
+        root.insert(list(root).index(root.find("ModelVariables")), ex)
     used = sorted({units.get(v.get("name"), "1") for v in root.iter("ScalarVariable") if v.find("Real") is not None})
     defs = ET.Element("UnitDefinitions")
     for u in used:
@@ -118,6 +140,15 @@ def _patch_description(xml: bytes, units: dict[str, str]) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
 
+def _entry(item: zipfile.ZipInfo, name: str) -> zipfile.ZipInfo:
+    """An archive entry with the source entry's time stamp, readable by everyone: 0644, 0755 for a
+    shared object (``writestr`` with a bare name stores 0600: another user could not read the FMU)."""
+    info = zipfile.ZipInfo(name, date_time=item.date_time)
+    info.external_attr = (0o100755 if name.endswith(".so") else 0o100644) << 16
+    info.compress_type = zipfile.ZIP_DEFLATED
+    return info
+
+
 def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None = None) -> Path:
     """Build one FMU into ``out_dir/<id>.fmu`` (atomically) and return its path."""
     package, script, module, ident = spec
@@ -136,7 +167,10 @@ def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None
             shutil.copytree(model, stage / "model")
             extra.append(str(stage / "model"))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(ROOT / script), "-d", str(tmp), *extra]
+        # --no-variable-step: canHandleVariableCommunicationStepSize false (each unit takes its fixed step,
+        # or a whole multiple of it)
+        cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(ROOT / script), "-d", str(tmp),
+               "--no-variable-step", *extra]
         res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
         raw = tmp / f"{ident}.fmu"
         if res.returncode != 0 or not raw.exists():
@@ -160,34 +194,52 @@ def build_fmu(spec: tuple[str, str, str, str], out_dir: Path, model: Path | None
                     continue
                 data = src.read(item)
                 if name == "modelDescription.xml":
-                    data = _patch_description(data, units)
+                    data = _patch_description(data, units, _default_step(ident, model))
                 elif name == f"binaries/linux64/{ident}.so":
-                    dst.writestr(f"binaries/linux64/{ident}_pythonfmu.so", data)
+                    dst.writestr(_entry(item, f"binaries/linux64/{ident}_pythonfmu.so"), data)
                     data = shim.read_bytes()
-                dst.writestr(name, data)
+                dst.writestr(_entry(item, name), data)
         os.replace(part, final)
     return final
 
 
 def build_all(out_dir: Path, model: Path | None) -> list[Path]:
-    return [build_fmu(SOLVER, out_dir), build_fmu(ESTIMATOR, out_dir, model)]
+    from orchestration.sensor_fmu.build import build_sensor_fmu
+
+    return [build_fmu(SOLVER, out_dir), build_fmu(ESTIMATOR, out_dir, model), build_sensor_fmu(out_dir)]
 
 
 def main(argv: list[str] | None = None) -> int:
+    from orchestration.sensor_fmu.build import SensorBuildError, build_sensor_fmu
+    from orchestration.ssp import SSPError
+
     ap = argparse.ArgumentParser(prog="python -m orchestration.fmubuild", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "build")
     ap.add_argument("--model", type=Path, default=None,
                     help="model artifact bundled into the estimator FMU (default: none; the FMU then needs "
                          "its model_path parameter)")
-    ap.add_argument("--only", choices=["solver", "estimator"])
+    ap.add_argument("--only", choices=["solver", "estimator", "sensor"])
     args = ap.parse_args(argv)
     specs = {"solver": SOLVER, "estimator": ESTIMATOR}
+    built = {}
     try:
         for name, spec in specs.items():
             if args.only in (None, name):
-                path = build_fmu(spec, args.out, args.model if name == "estimator" else None)
-                print(f"built {path}")
-    except BuildError as err:
+                built[name] = build_fmu(spec, args.out, args.model if name == "estimator" else None)
+                print(f"built {built[name]}")
+        if args.only in (None, "sensor"):  # the native sensor unit (orchestration/sensor_fmu/)
+            built["sensor"] = build_sensor_fmu(args.out)
+            print(f"built {built['sensor']}")
+        from orchestration.crosscheck import build_cross_check
+
+        for d in build_cross_check(args.out / "cross-check", built):
+            print(f"cross-check folder {d}")
+        if args.model is not None and {"solver", "estimator", "sensor"} <= set(built):  # the loop in one file
+            from orchestration.master import CosimCase
+            from orchestration.ssp import build_ssp
+
+            print(f"built {build_ssp(args.out / 'LatentGust.ssp', built, CosimCase())} (the Fig. 5 case)")
+    except (BuildError, SensorBuildError, SSPError) as err:
         print(f"fmubuild: error: {err}", file=sys.stderr)
         return 2
     return 0

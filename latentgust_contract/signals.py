@@ -230,6 +230,23 @@ ESTIMATOR: tuple[Signal, ...] = (
        "ensemble mean and rescale them by sqrt(M/(M-1)) (DAPPER's PertObs; less sampling noise at small M)", False,
        case="center_perturbations", setting="center_perturbations", filter="center_perturbations",
        flag="--center-perturbations"),
+    # -- bad readings, divergence, calibration (issue 25; equations in estimator_fmu/README.md) --
+    _p("innovation_gate", "Real", "1", "reject a reading whose innovation exceeds this many predicted standard "
+       "deviations sqrt(var h(E_forecast) + Sigma_y) (normalised units); it counts as missing; 0: no gate", 100.0,
+       range=NONNEGATIVE, setting="innovation_gate"),
+    _p("stuck_cycles", "Integer", "1", "a reading bit-identical over this many consecutive cycles is a stuck sensor "
+       "and counts as missing; 0: off", 10, range=Range(0, None), setting="stuck_cycles"),
+    _p("collapse_fraction", "Real", "1", "the ensemble is collapsed (fmi2Warning, ensemble_status 1) when its latent "
+       "spread falls below this fraction of sqrt(mean diag Q), or its whitened decoded-Cp spread below it", 1e-3,
+       range=NONNEGATIVE, setting="collapse_fraction"),
+    _p("adaptive_inflation", "String", "1", "'none', 'enkf_n' (finite-size EnKF-N, Bocquet 2011) or 'innovation' "
+       "(inflation from the innovation statistics, Desroziers 2005 / Miyoshi 2011)", "none",
+       choices=("none", "enkf_n", "innovation"), setting="adaptive_inflation"),
+    _p("inflation_variance", "Real", "1", "'innovation': the variance allowed to the squared inflation per cycle",
+       1e-3, range=POSITIVE, setting="inflation_variance"),
+    _p("predictive_error", "Boolean", "1", "the reported std of C_L, C_D, alpha, alpha_dot and Cp adds the card's "
+       "representation error (observation_error.loads_variance, cp_variance) to the ensemble variance", True,
+       setting="predictive_error"),
     _p("seed", "Integer", "1", "seed of the filter's random generator (initial ensemble, perturbations)", 0,
        range=Range(0, INT32_MAX), case="filter_seed", setting="seed", flag="--seed"),
     _p("initial_bias", "Real", "1", "bias added to every component of the initial latent mean (normalised units)",
@@ -274,6 +291,12 @@ ESTIMATOR: tuple[Signal, ...] = (
     _out("n_assimilated", "Integer", "1", "health: observation components assimilated in the last cycle (Cp sensors "
          "and slice or PIV nodes)"),
     _out("cycle", "Integer", "1", "forecast-analysis cycles done"),
+    _out("n_rejected", "Integer", "1", "health: readings dropped in the last cycle (innovation gate, stuck sensor); "
+         "each such cycle returns fmi2Warning with the reason logged"),
+    _out("rejected_total", "Integer", "1", "health: readings dropped by the innovation gate since the start"),
+    _out("ensemble_status", "Integer", "1", "health: 0 ok, 1 collapsed ensemble (fmi2Warning); a non-finite "
+         "ensemble is fmi2Error"),
+    _out("prior_inflation", "Real", "1", "health: the adaptive inflation factor of the last analysis (1: none)"),
     _calc("latent_dim", "Integer", "1", "latent dimension n of the model"),
     _calc("model_dt", "Real", "c/U_inf", "the model's forecast step: the communication step to use"),
     _calc("card_digest", "String", "1", "sha256 (16 hex digits) of the model card"),

@@ -86,6 +86,20 @@ def check_outputs(paths: dict[str, Path], inputs: list[str | Path]) -> None:
         raise OutputError(f"output folder {folder} is not writable")
 
 
+def check_folder(folder: str | Path, what: str = "output folder") -> Path:
+    """Raise :class:`OutputError` unless ``folder`` is a writable folder or could be created as one
+    (its nearest existing ancestor is a writable folder); creates nothing."""
+    folder = Path(folder)
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputError(f"{what} {folder}: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {folder}: {probe} is not writable")
+    return folder
+
+
 @contextmanager
 def staged(paths: dict[str, Path]) -> Iterator[dict[str, Path]]:
     """Write the set into a hidden staging folder beside it (the names of ``paths`` inside it) and

@@ -79,13 +79,16 @@ def run_experiments(names, settings, out: Path, progress=print) -> dict:
 
 
 def cmd_experiments(args: argparse.Namespace) -> int:
+    from ..errors import CosimError
+    from ..outputs import check_folder
     from .common import ExperimentError, Settings
 
     try:
+        check_folder(args.out, "--out")  # before any work: a run is never lost to an unwritable folder
         settings = Settings(model=args.model, fmus=args.fmus, data=args.data, fixed_model=args.fixed_model,
                             t_final=args.t_final, ensemble=args.ensemble_size, field_every=args.field_every,
                             start=args.start, substeps=args.substeps, max_cases=args.max_cases)
-    except ExperimentError as err:
+    except (ExperimentError, CosimError) as err:
         print(f"latentgust experiments: error: {err}", file=sys.stderr)
         return 2
     names = ORDER if args.which == "all" else (args.which,)

@@ -35,7 +35,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from .errors import DatasetLockedError, DatasetMismatchError, MissingExtraError, check_format
+from .errors import DatasetLockedError, DatasetMismatchError, MissingExtraError, PresetError, check_format
 from .plan import Job, Plan
 from .store import (
     FORMAT,
@@ -257,6 +257,20 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+def check_run_arguments(out: str | os.PathLike, workers: int | None) -> None:
+    """Before any work (no folder made): ``workers`` is None (the CPU count) or an integer ≥ 1, and
+    ``out`` is a writable folder or can be created as one."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise PresetError("--workers", workers, "an integer ≥ 1 (1 = in this process; leave it out for "
+                          f"the CPU count, {default_workers()})")
+    probe = Path(out)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise PresetError("--out", str(out), f"a writable folder ({probe} is "
+                          + ("a file)" if not probe.is_dir() else "not writable)"))
+
+
 def run_plan(plan: Plan, out: str | os.PathLike, *, workers: int | None = None,
              scheduler: str | None = None, runner: Runner | None = None, progress: bool = True,
              retry_failed: bool = True, limit: int | None = None,
@@ -267,6 +281,7 @@ def run_plan(plan: Plan, out: str | os.PathLike, *, workers: int | None = None,
     ``prepare(jobs)`` runs once in the coordinator before the fan-out (e.g. to compute the
     solver's cached steady precursor once rather than in every worker)."""
     t_start = time.perf_counter()
+    check_run_arguments(out, workers)
     if scheduler is not None and importlib.util.find_spec("distributed") is None:
         raise MissingExtraError(f"--scheduler {scheduler}", "distributed", "distributed")
     root = Path(out).resolve()

@@ -87,16 +87,27 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
+        if not isinstance(d, dict):
+            raise TrainConfigError("config", type(d).__name__, "a JSON object of TrainConfig fields")
         known = {f.name for f in dataclasses.fields(cls)}
         extra = set(d) - known
         if extra:
             raise TrainConfigError("keys", sorted(extra), f"only {sorted(known)}")
+        required = [f.name for f in dataclasses.fields(cls)
+                    if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+        for k in required:
+            if k not in d:
+                raise TrainConfigError(k, "nothing", "a value (a required field of the JSON file)")
         return cls(**d)
 
     @classmethod
     def from_file(cls, path: str | Path) -> TrainConfig:
-        with open(path) as f:
-            return cls.from_dict(json.load(f))
+        try:
+            with open(path, encoding="utf-8") as f:
+                d = json.load(f)
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise TrainConfigError("config", str(path), f"a JSON file of TrainConfig fields ({err})") from None
+        return cls.from_dict(d)
 
     def replace(self, **changes) -> TrainConfig:
         return dataclasses.replace(self, **changes)

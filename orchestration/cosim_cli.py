@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -75,13 +76,16 @@ def cmd_cosim(args: argparse.Namespace) -> int:
             print(f"\r  step {k}/{n}", end="" if k < n else "\n", flush=True)
 
     try:
-        with outputs.staged(paths) as tmp:  # the set moves into place only when all of it is written
+        with outputs.Interrupted() as stop, outputs.staged(paths) as tmp:  # the set moves in last
             rec = McapRecorder(tmp["mcap"])
             res = run(fmus["LatentGustSolver"], fmus["LatentGustEstimator"], case, model_path=args.model,
                       recorder=rec, progress=progress)
             plot_run(res, tmp["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
             save_summary(res, tmp["nc"])
-    except (CosimError, OSError) as err:
+    except (CosimError, OSError, KeyboardInterrupt) as err:
+        if stop.signum is not None or isinstance(err, KeyboardInterrupt):  # an FMU may report it as fmi2Error
+            print(f"latentgust cosim: {stop.message} (no output written; an earlier set is kept)", file=sys.stderr)
+            return stop.code
         print(f"latentgust cosim: error: {err} (no output written; an earlier set is kept)", file=sys.stderr)
         return 2
     png, nc = paths["png"], paths["nc"]
@@ -90,7 +94,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     obs = "pressure" + (f" + {len(res.slice_x)} slice(s) at x = {list(res.slice_x)}" if res.slice_x else " only")
     print(f"co-simulated {res.t[-1]:.3f} c/U∞ ({obs}) in {tm['steps']} steps ({tm['per_step_ms']:.0f} ms/step; "
           f"set-up {tm['estimator_init_s'] + tm['solver_init_s']:.1f} s)")
-    print(f"C_L RMSE {e['rmse_C_L']:.4f} ({100 * e['rmse_C_L_rel_range']:.1f} % of its range; goal ≤ 5 %), "
+    rel = outputs.range_text(e) + ("; goal ≤ 5 %" if math.isfinite(e["rmse_C_L_rel_range"]) else "")
+    print(f"C_L RMSE {e['rmse_C_L']:.4f} ({rel}), "
           f"C_D RMSE {e['rmse_C_D']:.4f}, α RMSE {e['rmse_alpha_deg']:.2f}° (goal ≤ 2°), "
           f"α̇ RMSE {e['rmse_alpha_dot']:.4f}, ε = {e['epsilon']:.3f} (goal ≤ 0.2)")
     print(f"truth inside mean ± 2σ: C_L {100 * e['coverage_C_L']:.0f} %, α {100 * e['coverage_alpha']:.0f} % "

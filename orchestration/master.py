@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -36,6 +37,7 @@ from latentgust_contract.signals import SOLVER as _SOLVER
 
 from .errors import ModelCardMismatchError, ModelNotFoundError
 from .fmi import FMU
+from .outputs import new_work_folder
 from .sensors import PivSensor, SensorChain
 from .slices import check_slices, estimator_parameter, resolve, solver_slice_x, variable_names
 
@@ -135,16 +137,14 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
     replay plant, :class:`orchestration.replay.ReplayPlant`). ``recorder`` (optional) gets
     ``begin(meta)``, ``step(...)`` and ``end()`` calls. ``slices`` (not None) replaces
     ``case.slices``: 'none', 1, 3 or a tuple of slice x (see :class:`CosimCase`)."""
-    import tempfile
-
     if slices is not None:
         case = replace(case, slices=slices)
     if model_path is not None and not (Path(model_path) / "card.json").is_file():
         raise ModelNotFoundError(f"model artifact {model_path} not found (a folder with card.json and "
                                  "weights.safetensors)")
     slice_xs = resolve(case.slices, solver_slice_x(solver_fmu)) if case.slices not in (0, ()) else ()
-    tmp = tempfile.TemporaryDirectory(prefix="cosim-") if workdir is None else None
-    work = Path(workdir or tmp.name)
+    tmp = new_work_folder() if workdir is None else None  # records our PID: a later run sweeps it if we die
+    work = Path(workdir or tmp)
     work.mkdir(parents=True, exist_ok=True)
     files = {"crop": str(work / "truth_vorticity.npy"), "estimate": str(work / "estimate_vorticity.npy"),
              "piv": str(work / "piv_reading.npy") if case.piv != "none" else "",
@@ -178,7 +178,7 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
         if recorder is not None:
             recorder.end() if ok else recorder.abort()
         if tmp is not None:
-            tmp.cleanup()
+            shutil.rmtree(tmp, ignore_errors=True)
     t0, t1, t2 = timings["start"], timings["estimator_ready"], timings["solver_ready"]
     loop_s = timings["end"] - timings["loop"]
     return rec.result({"estimator_init_s": t1 - t0, "solver_init_s": t2 - t1, "loop_s": loop_s, "steps": n_steps,
@@ -292,6 +292,10 @@ def _stack(a):
     return np.asarray(a, np.float32) if a else np.zeros((0, 0, 0), np.float32)
 
 
+#: the least truth C_L range (max − min over the run) that a C_L RMSE is given as a percentage of
+MIN_CL_RANGE = 0.01
+
+
 def errors(res: CosimResult) -> dict:
     """Estimation errors over cycles 1…K: RMSE of C_L (and relative to its range), C_D, α (deg),
     α̇; share of cycles with the truth inside mean ± 2σ (C_L, α); ε = mean over snapshots of
@@ -303,8 +307,9 @@ def errors(res: CosimResult) -> dict:
         out[f"rmse_{q}"] = float(np.sqrt(np.mean(d**2)))
         inside = np.abs(d) <= 2 * res.estimate[f"{q}_std"][sl]
         out[f"coverage_{q}"] = float(np.mean(inside))
-    rng = float(np.ptp(res.truth["C_L"][sl])) or 1.0
-    out["rmse_C_L_rel_range"] = out["rmse_C_L"] / rng
+    rng = float(np.ptp(res.truth["C_L"][sl]))
+    out["C_L_range"] = rng  # a run whose truth C_L varies by less than MIN_CL_RANGE has no range to compare
+    out["rmse_C_L_rel_range"] = out["rmse_C_L"] / rng if rng >= MIN_CL_RANGE else float("nan")
     out["rmse_alpha_deg"] = math.degrees(out["rmse_alpha"])
     eps = []
     for tf, ef in zip(res.true_fields, res.est_fields, strict=True):

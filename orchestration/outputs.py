@@ -11,8 +11,10 @@ An existing ``.nc``/``.mcap`` is an earlier output when it is a co-simulation su
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
+import signal
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -98,6 +100,90 @@ def check_folder(folder: str | Path, what: str = "output folder") -> Path:
     if not os.access(probe, os.W_OK | os.X_OK):
         raise OutputError(f"{what} {folder}: {probe} is not writable")
     return folder
+
+
+class Interrupted:
+    """Inside ``with Interrupted() as stop:`` SIGINT (Ctrl-C) and SIGTERM raise KeyboardInterrupt, so
+    every ``finally`` runs (no staging or work folder is left); ``stop.signum`` records the signal
+    even when an FMU turned the KeyboardInterrupt into an fmi2Error; ``stop.code`` is 128 + it."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum, self._previous = None, {}
+
+    def _handler(self, signum, frame):
+        self.signum = signum
+        raise KeyboardInterrupt
+
+    def __enter__(self) -> Interrupted:
+        for s in self.SIGNALS:
+            self._previous[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self._previous.items():
+            signal.signal(s, h)
+
+    @property
+    def code(self) -> int:
+        return 128 + int(self.signum or signal.SIGINT)
+
+    @property
+    def message(self) -> str:
+        return "terminated" if self.signum == signal.SIGTERM else "interrupted"
+
+
+def range_text(e: dict) -> str:
+    """The C_L RMSE as a percentage of the truth's range, or why there is none (a run too short)."""
+    rel = e["rmse_C_L_rel_range"]
+    if math.isfinite(rel):
+        return f"{100 * rel:.1f} % of its range"
+    return f"the truth C_L varies by only {e['C_L_range']:.2g} in this run: no range to compare with"
+
+
+WORK_PREFIX = "cosim-"  # a run's work folder in the temp folder: cosim-<pid>-<random>/, holding PID_FILE
+PID_FILE = "pid"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def sweep_work_folders(root: str | Path | None = None) -> list[Path]:
+    """Remove the ``cosim-*`` work folders under ``root`` (default: the temp folder) whose recorded
+    PID is no longer alive (a run killed by SIGKILL, or a power cut); a folder whose PID is alive, or
+    that records none (not ours), is left alone. Returns the folders removed."""
+    import tempfile
+
+    root = Path(root or tempfile.gettempdir())
+    removed = []
+    for d in root.glob(f"{WORK_PREFIX}*"):
+        try:
+            pid = int((d / PID_FILE).read_text().strip())
+        except (OSError, ValueError):
+            continue
+        if pid != os.getpid() and not _alive(pid):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+def new_work_folder(root: str | Path | None = None) -> Path:
+    """A fresh ``cosim-<pid>-*`` work folder under ``root`` (default: the temp folder) that records
+    this process's PID (after sweeping the dead runs' folders); the caller removes it."""
+    import tempfile
+
+    sweep_work_folders(root)
+    work = Path(tempfile.mkdtemp(prefix=f"{WORK_PREFIX}{os.getpid()}-", dir=root))
+    (work / PID_FILE).write_text(str(os.getpid()))
+    return work
 
 
 @contextmanager

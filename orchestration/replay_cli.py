@@ -55,6 +55,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not est_fmu.is_file():
         print(f"latentgust replay: error: FMU {est_fmu} not built: run `make fmus`", file=sys.stderr)
         return 2
+    stop = None
     try:
         paths = output_paths(output_stem(args.out or Path("results/replay") / Path(args.file).stem,
                                          Path(args.file).stem))
@@ -63,17 +64,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
         over = {"sensor_noise": args.sensor_noise, "dropout": args.dropout, **flag_values(args, *FLAGS)}
         if args.t_final is not None:
             over["t_final"] = args.t_final
-        with outputs.staged(paths) as tmp:  # the set moves into place only when all of it is written
+        with outputs.Interrupted() as stop, outputs.staged(paths) as tmp:  # the set moves in last
             res = replay(src, est_fmu, args.model, recorder=McapRecorder(tmp["mcap"]), **over)
             plot_run(res, tmp["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
             save_summary(res, tmp["nc"])
-    except (CosimError, OSError) as err:
+    except (CosimError, OSError, KeyboardInterrupt) as err:
+        if isinstance(err, KeyboardInterrupt) or (stop is not None and stop.signum is not None):
+            print(f"latentgust replay: {stop.message if stop else 'interrupted'} (no output written; an earlier "
+                  "set is kept)", file=sys.stderr)
+            return stop.code if stop else 130
         print(f"latentgust replay: error: {err} (no output written; an earlier set is kept)", file=sys.stderr)
         return 2
     png, nc = paths["png"], paths["nc"]
     e, tm = errors(res), res.timings
     print(f"replayed {src.name}: {res.t[-1]:.3f} c/U∞ in {tm['steps']} cycles ({tm['per_step_ms']:.2f} ms/cycle)")
-    print(f"C_L RMSE {e['rmse_C_L']:.4f} ({100 * e['rmse_C_L_rel_range']:.1f} % of its range), C_D RMSE "
+    print(f"C_L RMSE {e['rmse_C_L']:.4f} ({outputs.range_text(e)}), C_D RMSE "
           f"{e['rmse_C_D']:.4f}, α RMSE {e['rmse_alpha_deg']:.2f}°, α̇ RMSE {e['rmse_alpha_dot']:.4f}, "
           f"ε = {e['epsilon']:.3f}; inside ±2σ: C_L {100 * e['coverage_C_L']:.0f} %, "
           f"α {100 * e['coverage_alpha']:.0f} %")

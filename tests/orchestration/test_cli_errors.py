@@ -53,3 +53,97 @@ def test_an_output_folder_that_cannot_be_made_is_refused_before_any_work(tmp_pat
     err = one_line(capsys)
     assert code == 2 and "--out" in err and "a-file is a file" in err, err
     assert blocker.read_text() == "a file where the output folder would go"
+
+
+# -- Ctrl-C / SIGTERM of cosim (§4, §6) ------------------------------------------------------------
+@pytest.fixture()
+def dummy(tmp_path):
+    """A model folder and FMU files never opened (the run is replaced)."""
+    import shutil
+    from pathlib import Path
+
+    model = tmp_path / "model"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny", model)
+    fmus = tmp_path / "fmus"
+    fmus.mkdir()
+    for n in ("LatentGustSolver", "LatentGustEstimator"):
+        (fmus / f"{n}.fmu").write_bytes(b"never opened")
+    return model, fmus, tmp_path
+
+
+@pytest.mark.parametrize("signum, code, word, in_fmu", [(2, 130, "interrupted", True), (15, 143, "terminated", True),
+                                                        (15, 143, "terminated", False)])
+def test_a_signal_during_cosim_says_so_and_leaves_nothing(dummy, monkeypatch, capsys, signum, code, word, in_fmu):
+    """The signal arrives inside an FMU call, which (as pythonfmu does) reports it as fmi2Error, or
+    between calls: the command says 'interrupted' / 'terminated', exits 128 + N and leaves no staging
+    file (a SIGTERM killed the process before, leaving .run.tmp-*)."""
+    import os
+
+    from orchestration import master
+    from orchestration.errors import FMUCallError
+
+    model, fmus, tmp = dummy
+    out = tmp / "runs"
+    out.mkdir()
+
+    def fake_run(solver, est, case, model_path=None, recorder=None, progress=None, **kw):
+        if not in_fmu:
+            os.kill(os.getpid(), signum)
+        try:
+            os.kill(os.getpid(), signum)
+        except KeyboardInterrupt:
+            pass  # swallowed by the FMU's wrapper
+        raise FMUCallError("solver", "fmi2DoStep", 3, ["KeyboardInterrupt"])
+
+    monkeypatch.setattr(master, "run", fake_run)
+    got = main(["cosim", "--model", str(model), "--fmus", str(fmus), "--out", str(out / "run")])
+    err = one_line(capsys)
+    assert got == code and word in err and "fmi2Error" not in err, err
+    assert list(out.iterdir()) == []  # no .tmp-* staging folder, no partial output
+
+
+def test_only_dead_runs_work_folders_are_swept(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from orchestration.outputs import new_work_folder, sweep_work_folders
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    gone = tmp_path / "cosim-killed"
+    gone.mkdir()
+    (gone / "pid").write_text(dead.stdout.strip())  # a run killed with SIGKILL
+    live = tmp_path / "cosim-live"
+    live.mkdir()
+    (live / "pid").write_text(str(os.getppid()))  # another run, still going
+    foreign = tmp_path / "cosim-foreign"
+    foreign.mkdir()  # records no PID: not ours
+    work = new_work_folder(tmp_path)  # a new run sweeps first
+    assert not gone.exists() and live.is_dir() and foreign.is_dir() and work.is_dir()
+    assert (work / "pid").read_text() == str(os.getpid()) and work.name.startswith(f"cosim-{os.getpid()}-")
+    assert sweep_work_folders(tmp_path) == []  # our own folder stays while we live
+
+
+def test_cl_error_of_a_run_too_short_for_a_range_is_not_a_percentage():
+    """A run whose truth C_L barely moves printed '164059.6 % of its range'."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from orchestration.master import LOADS, errors
+
+    n = 4
+    truth = {q: np.full(n, 0.3) for q in LOADS}
+    truth["C_L"] = 0.3 + 1e-6 * np.arange(n)
+    est = {**{f"{q}_mean": np.full(n, 0.35) for q in LOADS}, **{f"{q}_std": np.full(n, 0.1) for q in LOADS}}
+    e = errors(SimpleNamespace(truth=truth, estimate=est, true_fields=[], est_fields=[]))
+    assert np.isnan(e["rmse_C_L_rel_range"]) and e["C_L_range"] < 1e-5, e
+
+    from orchestration.outputs import range_text
+
+    text = range_text(e)
+    assert "%" not in text and "no range" in text, text
+    truth["C_L"] = 0.3 + 0.5 * np.arange(n)  # a real range: the percentage is given
+    assert range_text(errors(SimpleNamespace(truth=truth, estimate=est, true_fields=[], est_fields=[]))).endswith(
+        "% of its range")

@@ -127,7 +127,7 @@ def slice_mask(x, y, xs) -> np.ndarray:
     for xv in np.atleast_1d(xs):
         col = nearest_column(x, float(xv))  # the rule the solver FMU's omega_slice outputs use
         if col is None:
-            raise ConfigError("xs", float(xv), f"x inside the crop nodes [{x[0]:g}, {x[-1]:g}]")
+            raise ConfigError("vorticity slice x", float(xv), f"an x inside the crop nodes [{x[0]:g}, {x[-1]:g}]")
         mask[:, col] = True
     return mask
 

@@ -28,6 +28,12 @@ NORMALISED = ("vorticity", "cp", "cl", "cd", "alpha", "alpha_dot")
 DEFAULT_PIVOT = (0.25, 0.0)
 
 
+def _plain(v, limit: int = 40):
+    """A value short enough for a one-line message (a long list or dict is cut)."""
+    text = repr(v)
+    return v if len(text) <= limit else text[:limit] + "…"
+
+
 def _bad(detail: str, expected: str) -> ContractError:
     return ContractError("card", detail, expected)
 
@@ -171,7 +177,8 @@ class Card:
         except (TypeError, ValueError):
             dt_ok = False
         if fc.get("integrator") not in ("rk4", "euler") or not dt_ok:
-            raise _bad(f"forecast {fc}", "dt > 0 and integrator rk4|euler")
+            dt, integrator = _plain(fc.get("dt")), _plain(fc.get("integrator"))
+            raise _bad(f"forecast.dt = {dt}, forecast.integrator = {integrator}", "dt > 0 and integrator rk4|euler")
         try:
             summary = CardSummary.from_card(card)
         except (KeyError, TypeError) as err:
@@ -192,7 +199,7 @@ def _check_crop_nodes(s: CardSummary, tol: float = 1e-9) -> None:
         want = [lo + s.dx * k for k in range(n)]
         if len(nodes) != n or any(abs(a - b) > tol for a, b in zip(nodes, want, strict=False)):
             raise _bad(f"grid.crop {list(s.crop)} with dx {s.dx:g} means {n} {axis} nodes from {lo:g}, grid.{axis} has "
-                       f"{len(nodes)} from {nodes[0] if nodes else None}",
+                       f"{len(nodes)}" + (f" from {nodes[0]:g}" if nodes else ""),
                        f"grid.crop, grid.dx and grid.{axis} of one grid")
 
 

@@ -8,7 +8,15 @@ class ContractError(ValueError):
 
     def __init__(self, argument: str, value: object, expected: str):
         self.argument, self.value, self.expected = argument, value, expected
-        super().__init__(f"{argument}: got {value!r}, expected {expected}")
+        super().__init__(f"{argument}: got {plain(value)!r}, expected {expected}")
+
+
+def plain(value: object) -> object:
+    """A value as the user wrote it: a NumPy scalar as the Python number it holds (no
+    ``np.float64(…)`` in a message)."""
+    if getattr(value, "ndim", None) == 0 and hasattr(value, "item"):
+        return value.item()
+    return value
 
 
 class CosimError(Exception):

@@ -69,6 +69,14 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_simulate)
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def build_config(args: argparse.Namespace):
     import dataclasses
 
@@ -95,9 +103,12 @@ def build_config(args: argparse.Namespace):
         expected = "a CSV file with two columns t, alpha_deg"
         if not args.alpha_table.is_file():
             raise ConfigError("--alpha-table", str(args.alpha_table), f"an existing file ({expected})")
-        try:
-            table = np.loadtxt(args.alpha_table, delimiter=",", ndmin=2, comments="#")
-        except (OSError, ValueError) as err:
+        try:  # a first line of column names (t,alpha_deg, as the help says) is a header
+            with open(args.alpha_table, encoding="utf-8") as f:
+                first = f.readline().replace(",", " ").split()
+            header = bool(first) and not all(_is_number(v) for v in first)
+            table = np.loadtxt(args.alpha_table, delimiter=",", ndmin=2, comments="#", skiprows=int(header))
+        except (OSError, ValueError, UnicodeDecodeError) as err:
             raise ConfigError("--alpha-table", str(args.alpha_table), f"{expected} ({err})") from None
         if table.shape[1] != 2:
             raise ConfigError("--alpha-table", str(args.alpha_table), f"{expected}, got {table.shape[1]} columns")
@@ -173,12 +184,42 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from solver_fmu.errors import SolverError
 
+    from .outputs import Interrupted
+
     args = make_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with Interrupted() as stop:  # Ctrl-C and SIGTERM unwind (every temporary file goes): one line
+            return int(args.func(args) or 0)
     except SolverError as err:
-        print(f"latentgust: error: {err}", file=sys.stderr)
+        print(f"latentgust: error: {_in_flags(err)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"latentgust {args.command}: {stop.message}", file=sys.stderr)
+        return stop.code
+
+
+#: solver-config parameters as the simulate flags that set them (messages in the user's words)
+FLAG_OF = {"reynolds": "--re", "gust.sigma_x": "--sigma-x (or --sigma)", "gust.sigma_y": "--sigma-y (or --sigma)",
+           "gust.sigma_t": "--sigma-t", "gust.Dx": "--Dx", "gust.Dy": "--Dy", "gust.x0": "--x0", "gust.y0": "--y0",
+           "gust.t0": "--t0", "body.size": "--body-size", "body.center": "--body-center",
+           "body.thickness": "--body-thickness", "body.spacing_factor": "--body-spacing", "motion.K": "--K",
+           "motion.alpha0": "--alpha0 (degrees)", "motion.delta_alpha": "--delta-alpha (degrees)",
+           "motion.t_ramp": "--t-ramp", "motion.a_s": "--a-s", "motion.pivot": "--pivot",
+           "motion.table_t": "--alpha-table (column t)", "motion.table_alpha": "--alpha-table (column alpha_deg)"}
+SAME_NAME = {"dx", "dt", "cfl", "domain", "crop", "t_final", "max_snapshots", "precursor_time", "store_every",
+             "store_interval", "wake"}  # parameters whose flag is their name
+
+
+def _in_flags(err) -> str:
+    """The error with its config parameter named by the flag of ``simulate`` that sets it."""
+    from solver_fmu.errors import ConfigError
+
+    name = getattr(err, "parameter", None)
+    if not isinstance(err, ConfigError) or name is None:
+        return str(err)
+    flag = FLAG_OF.get(name) or ("--" + name.replace("_", "-") if name in SAME_NAME else name)
+    text = str(err)
+    return text.replace(name, flag, 1) if text.startswith(name) else text
 
 
 if __name__ == "__main__":

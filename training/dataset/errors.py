@@ -100,7 +100,8 @@ class IncompleteDatasetError(DatasetError, RuntimeError):
         if failed:
             parts.append(f"{len(failed)} failed ({_head(list(failed))})")
         super().__init__(f"{path}: dataset incomplete: {'; '.join(parts)}; rerun the generating "
-                         f"command to finish it, or pass allow_incomplete=True")
+                         f"command to finish it, or train with --allow-incomplete (allow_incomplete=True in Python) "
+                         "on the finished cases")
 
 
 def _head(items: list[str], n: int = 5) -> str:

@@ -1,0 +1,82 @@
+"""Messages in the user's words and Ctrl-C of ``simulate`` (issue 31 §6, §7)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import solver_fmu.io  # noqa: F401 — imported once at collection (matplotlib, the solver: not the tests' time)
+import solver_fmu.plotting  # noqa: F401
+import solver_fmu.run
+from estimator_fmu.errors import ConfigError
+from estimator_fmu.observations import slice_mask
+from orchestration.cli import build_config, main, make_parser
+
+FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny"
+
+
+def test_simulate_ctrl_c_is_one_line_and_exit_130(monkeypatch, capsys):
+    def interrupted(cfg, progress=True):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(solver_fmu.run, "simulate", interrupted)
+    try:
+        code = main(["simulate", "--quiet"])
+    except KeyboardInterrupt:
+        pytest.fail("KeyboardInterrupt escaped main (37 lines of traceback)")
+    err = capsys.readouterr().err.strip()
+    assert code == 130 and err == "latentgust simulate: interrupted", err
+
+
+def test_alpha_table_takes_the_header_its_help_describes(tmp_path):
+    table = tmp_path / "alpha.csv"
+    table.write_text("t,alpha_deg\n0,0\n1,5\n2,5\n")
+    cfg = build_config(make_parser().parse_args(["simulate", "--alpha-table", str(table)]))
+    assert cfg.motion.kind == "table" and cfg.motion.table_t == (0.0, 1.0, 2.0)
+    assert np.allclose(np.degrees(cfg.motion.table_alpha), (0, 5, 5))
+
+
+@pytest.mark.parametrize("flags, flag", [(["--sigma", "0"], "--sigma"), (["--re", "0"], "--re"),
+                                         (["--body-size", "nan"], "--body-size")])
+def test_simulate_errors_name_the_flag(capsys, flags, flag):
+    code = main(["simulate", "--quiet", *flags])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith(f"latentgust: error: {flag}") and "\n" not in err, err
+    assert "gust." not in err and "reynolds" not in err and "body." not in err, err
+
+
+def test_a_bad_forecast_dt_is_named_without_the_whole_entry():
+    from latentgust_contract.card import Card
+    from latentgust_contract.errors import ContractError
+
+    card = json.loads((FIXTURE / "card.json").read_text())
+    card["forecast"]["dt"] = 0
+    card["forecast"]["history"] = list(range(600))  # a real card's entry holds ~3 kB
+    with pytest.raises(ContractError) as err:
+        Card.from_dict(card)
+    assert "forecast.dt = 0" in str(err.value) and len(str(err.value)) < 200, str(err.value)
+
+
+def test_values_in_messages_are_plain_numbers():
+    from latentgust_contract.case import CosimCase
+    from latentgust_contract.errors import ContractError
+
+    with pytest.raises(ContractError) as err:
+        CosimCase(K=np.float64("nan"))
+    assert "np.float64" not in str(err.value) and "got nan" in str(err.value), str(err.value)
+
+
+def test_a_slice_outside_the_crop_is_named_as_the_user_knows_it():
+    with pytest.raises(ConfigError) as err:
+        slice_mask(np.linspace(-1, 1, 5), np.linspace(-1, 1, 4), [7.0])
+    assert "slice x" in str(err.value) and not str(err.value).startswith("xs"), str(err.value)
+
+
+def test_an_incomplete_dataset_names_the_command_line_flag(tmp_path):
+    from training.dataset.errors import IncompleteDatasetError
+
+    text = str(IncompleteDatasetError(tmp_path, ["case-003"], {}))
+    assert "--allow-incomplete" in text, text

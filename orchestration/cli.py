@@ -11,6 +11,15 @@ from pathlib import Path
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
+GUST_HELP = {"Dx": "streamwise body-force amplitude D_x (U∞²/c; default 2)",
+             "Dy": "transverse body-force amplitude D_y (U∞²/c; default 0)",
+             "sigma": "spatial width σ_x = σ_y (chords)", "sigma-x": "streamwise width σ_x (chords; default 0.1)",
+             "sigma-y": "transverse width σ_y (chords; default 0.1)",
+             "sigma-t": "duration σ_t (convective times; default 0.1)",
+             "x0": "centre x₀ (chords; default -0.8)", "y0": "centre y₀ (chords; default 0)",
+             "t0": "peak time t₀ (convective times; default 1)"}
+
+
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     from solver_fmu.cases import CASES
 
@@ -23,12 +32,12 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--re", type=float, help="Reynolds number U∞c/ν (default 100)")
     g.add_argument("--dx", type=float, help="grid spacing Δx/c (default 0.02)")
     g.add_argument("--domain", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
-                   help="vorticity domain (default -2 4 -2 2)")
+                   help="vorticity domain (chords; default -2 4 -2 2)")
     g.add_argument("--wake", choices=["drop", "buffer"],
                    help="vorticity reaching the domain edge: 'buffer' (kept as coarse vortex blobs that go on "
                         "acting on the flow, the default: docs/wake.md) or 'drop' (the paper's rule)")
     g.add_argument("--crop", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
-                   help="recorded vorticity window (default -1.5 3.3 -1.2 1.2); must lie inside the domain")
+                   help="recorded vorticity window (chords; default -1.5 3.3 -1.2 1.2); must lie inside the domain")
     g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")
     g.add_argument("--dt", type=float, help="fixed solver step; must divide --store-interval "
                                            "(default: adaptive, Δt = interval/k)")
@@ -38,30 +47,35 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
                    help="store every N solver steps of a constant Δt (instead of --store-interval)")
     g.add_argument("--store-interval", type=float,
                    help="store exactly every Δt_store (default 0.024: the paper's cadence, the forecast's step)")
-    g.add_argument("--max-snapshots", type=int)
-    g.add_argument("--start", choices=["steady", "rest"])
-    g.add_argument("--precursor-time", type=float)
+    g.add_argument("--max-snapshots", type=int, help="most snapshots stored (a count; default: no limit)")
+    g.add_argument("--start", choices=["steady", "rest"],
+                   help="initial flow: 'steady' (the precursor's state at α₀, the default) or 'rest'")
+    g.add_argument("--precursor-time", type=float, help="duration of the steady precursor (convective times c/U∞)")
     b = p.add_argument_group("body")
-    b.add_argument("--body", choices=["naca0012", "circle", "ellipse", "flat_plate"])
-    b.add_argument("--body-size", type=float, help="chord or diameter")
-    b.add_argument("--body-center", type=float, nargs=2)
-    b.add_argument("--body-thickness", type=float, help="ellipse axis ratio")
+    b.add_argument("--body", choices=["naca0012", "circle", "ellipse", "flat_plate"],
+                   help="body shape (default naca0012)")
+    b.add_argument("--body-size", type=float, help="chord or diameter (chords; default 1)")
+    b.add_argument("--body-center", type=float, nargs=2, metavar=("X", "Y"), help="body centre (chords)")
+    b.add_argument("--body-thickness", type=float, help="ellipse axis ratio (dimensionless)")
     b.add_argument("--body-spacing", type=float, help="surface-point spacing in Δx (default 1.4)")
     b.add_argument("--delta", choices=["smooth3", "roma3", "peskin4"],
                    help="regularized delta function (default smooth3)")
     m = p.add_argument_group("motion (angles in degrees)")
-    m.add_argument("--motion", choices=["ramp", "fixed", "table"])
-    m.add_argument("--alpha0", type=float)
-    m.add_argument("--delta-alpha", type=float)
-    m.add_argument("--t-ramp", type=float)
-    m.add_argument("--K", type=float, help="pitch rate K = α̇₀c/(2U∞)")
-    m.add_argument("--a-s", type=float)
-    m.add_argument("--pivot", type=float, nargs=2)
+    m.add_argument("--motion", choices=["ramp", "fixed", "table"],
+                   help="pitch motion: 'ramp' (Eldredge smoothed ramp, the default), 'fixed' (α = α₀) or 'table'")
+    m.add_argument("--alpha0", type=float, help="initial angle of attack α₀ (degrees; default 0)")
+    m.add_argument("--delta-alpha", type=float, help="ramp amplitude Δα (degrees; default 30)")
+    m.add_argument("--t-ramp", type=float, help="ramp start time t_r (convective times; default 1)")
+    m.add_argument("--K", type=float, help="pitch rate K = α̇₀c/(2U∞) (dimensionless; default 0.125)")
+    m.add_argument("--a-s", type=float, help="ramp smoothing a_s (1/convective time; default 11)")
+    m.add_argument("--pivot", type=float, nargs=2, metavar=("X", "Y"),
+                   help="pitch axis in body coordinates (chords; default 0.25 0)")
     m.add_argument("--alpha-table", type=Path, help="CSV with columns t, alpha_deg (motion=table)")
     q = p.add_argument_group("gust (Gaussian body force)")
-    q.add_argument("--gust", action=argparse.BooleanOptionalAction, default=None)
-    for name in ("Dx", "Dy", "sigma", "sigma-x", "sigma-y", "sigma-t", "x0", "y0", "t0"):
-        q.add_argument(f"--{name}", type=float, dest=f"g_{name.replace('-', '_')}")
+    q.add_argument("--gust", action=argparse.BooleanOptionalAction, default=None,
+                   help="add (--gust) or remove (--no-gust) the gust; any gust option below implies --gust")
+    for name, text in GUST_HELP.items():
+        q.add_argument(f"--{name}", type=float, dest=f"g_{name.replace('-', '_')}", help=text)
     o = p.add_argument_group("output")
     o.add_argument("--out", type=Path, help="data file (.h5 or .nc: the same NetCDF4/HDF5 format)")
     o.add_argument("--plot", type=Path, help="figure (.png, .pdf or .svg)")

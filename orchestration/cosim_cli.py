@@ -21,14 +21,16 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__)
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help=f"model artifact (default {DEFAULT_MODEL})")
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
-    p.add_argument("--K", type=float, default=1.125)
-    p.add_argument("--Dy", type=float, default=0.58)
-    p.add_argument("--sigma", type=float, default=0.08)
-    p.add_argument("--y0", type=float, default=0.07)
-    p.add_argument("--t0", type=float, default=0.5)
+    p.add_argument("--K", type=float, default=1.125, help="pitch rate K = α̇₀c/(2U∞) (dimensionless; default 1.125)")
+    p.add_argument("--Dy", type=float, default=0.58, help="gust transverse body-force amplitude (U∞²/c; default 0.58)")
+    p.add_argument("--sigma", type=float, default=0.08, help="gust width σ (chords; default 0.08)")
+    p.add_argument("--y0", type=float, default=0.07, help="gust centre y₀ (chords; default 0.07)")
+    p.add_argument("--t0", type=float, default=0.5, help="gust peak time t₀ (c/U∞; default 0.5)")
     p.add_argument("--t-final", type=float, default=6.0, help="duration (c/U∞; default 6: the paper's 250 snapshots)")
-    p.add_argument("--dropout", type=float, default=0.0)
-    p.add_argument("--order", choices=["gauss-seidel", "jacobi"], default="gauss-seidel")
+    p.add_argument("--dropout", type=float, default=0.0,
+                   help="probability that a sensor reading is dropped, in [0, 1) (default 0)")
+    p.add_argument("--order", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
+                   help="coupling order: gauss-seidel (the estimator sees this step's reading, the default) or jacobi")
     p.add_argument("--slices", choices=["none", "1", "3"], default="none",
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")

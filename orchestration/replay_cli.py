@@ -29,10 +29,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("file", type=Path, help="dataset case or result file (.nc/.h5)")
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help=f"model artifact (default {DEFAULT_MODEL})")
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
-    p.add_argument("--t-final", type=float, default=None, help="replay only up to this time (default: all of it)")
+    p.add_argument("--t-final", type=float, default=None, help="replay only up to this time (c/U∞; default: all of it)")
     p.add_argument("--sensor-noise", action=argparse.BooleanOptionalAction, default=True,
                    help="add the sensor model's noise to the recorded Cp (default on)")
-    p.add_argument("--dropout", type=float, default=0.0)
+    p.add_argument("--dropout", type=float, default=0.0,
+                   help="probability that a sensor reading is dropped, in [0, 1) (default 0)")
     add_flags(p, *FLAGS)
     p.add_argument("--out", type=Path, default=None, help="output stem (default results/replay/<file stem>)")
     p.set_defaults(func=cmd_replay)

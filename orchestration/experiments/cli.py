@@ -32,10 +32,12 @@ def modules() -> dict:
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiments", help="the paper's experiments and the test-split metrics (issue 18)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("which", nargs="?", default="all", choices=("all", *ORDER))
-    p.add_argument("--out", type=Path, default=Path("results/experiments"))
-    p.add_argument("--model", type=Path, default=Path("models/latentgust-cpu-v2"))
-    p.add_argument("--fixed-model", type=Path, default=Path("models/latentgust-fixed-alpha-v1"))
+    p.add_argument("which", nargs="?", default="all", choices=("all", *ORDER), help="experiment to run (default all)")
+    p.add_argument("--out", type=Path, default=Path("results/experiments"),
+                   help="output folder (default results/experiments)")
+    p.add_argument("--model", type=Path, default=Path("models/latentgust-cpu-v2"), help="model artifact folder")
+    p.add_argument("--fixed-model", type=Path, default=Path("models/latentgust-fixed-alpha-v1"),
+                   help="fixed-α model artifact folder (the shadow experiment)")
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
     p.add_argument("--data", type=Path, default=None, help="dataset of the test cases (default: the card's)")
     p.add_argument("--t-final", type=float, default=None, help="shorten every run (default: the paper's)")

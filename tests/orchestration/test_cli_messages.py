@@ -80,3 +80,29 @@ def test_an_incomplete_dataset_names_the_command_line_flag(tmp_path):
 
     text = str(IncompleteDatasetError(tmp_path, ["case-003"], {}))
     assert "--allow-incomplete" in text, text
+
+
+# -- issue 30: every argument says what it is -------------------------------------------------
+NUMERIC_WORDS = ("chord", "c/U∞", "convective", "U∞", "degree", "dimensionless", "probability", "count",
+                 "integer", "Δx", "Δt", "N ", "seconds", "1/", "number", "variance", "fraction", "cells", "every")
+
+
+def _arguments():
+    import argparse
+
+    sub = next(a for a in make_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for command, parser in sub.choices.items():
+        for action in parser._actions:
+            if not isinstance(action, argparse._HelpAction):
+                yield command, "/".join(action.option_strings) or action.dest, action
+
+
+def test_every_cli_argument_has_help():
+    missing = [f"{c} {name}" for c, name, a in _arguments() if not (a.help or "").strip()]
+    assert not missing, f"arguments without help: {missing}"
+
+
+def test_every_real_valued_argument_names_its_unit():
+    bare = [f"{c} {name}: {a.help}" for c, name, a in _arguments()
+            if a.type is float and not any(w in (a.help or "") for w in NUMERIC_WORDS)]
+    assert not bare, "real-valued arguments whose help names no unit: " + "; ".join(bare)

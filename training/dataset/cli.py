@@ -50,7 +50,7 @@ def configure_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--decompose", action="store_true",
                    help="response decomposition (MISSION §5.1): gust only, ramp only, combined, "
                         "with its figure")
-    p.add_argument("--dx", type=float, default=0.02, help="grid spacing for --decompose")
+    p.add_argument("--dx", type=float, default=0.02, help="grid spacing Δx/c for --decompose (chords; default 0.02)")
     p.add_argument("--json", action="store_true", help="info: print JSON")
     return p
 

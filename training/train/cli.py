@@ -23,7 +23,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", type=Path, help="dataset folder (training.dataset)")
     p.add_argument("--config", default="cpu", help="cpu (default) | paper | tiny | fixed-alpha | JSON file")
     p.add_argument("--out", type=Path, help="model folder to write")
-    p.add_argument("--stage", default="all", choices=["autoencoder", "forecast", "noise", "all"])
+    p.add_argument("--stage", default="all", choices=["autoencoder", "forecast", "noise", "all"],
+                   help="train up to this stage (default all)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="require a checkpoint to resume from")
     g.add_argument("--fresh", action="store_true", help="discard checkpoints and start over")
@@ -33,7 +34,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--note", default="", help="free text kept in the card's `note` (e.g. why the data was "
                    "regenerated and which model this one replaces)")
     p.add_argument("--figure", type=Path, help="report figure path (default MODEL/report_SPLIT.png)")
-    p.add_argument("--split", default="test", choices=["test", "validation"])
+    p.add_argument("--split", default="test", choices=["test", "validation"], help="report: cases to evaluate")
     p.set_defaults(func=cmd_train)
 
 

@@ -1,20 +1,18 @@
-"""Torch definitions of the paper's latent networks (Table A.1, Table A.2; MISSION §2).
+"""Torch definitions of the paper's latent networks (Table A.1, Table A.2; MISSION §2), one
+generation: :func:`build_networks` of an architecture dict (:data:`PAPER_ARCHITECTURE` is Table
+A.1 at 120 × 240; :func:`check_architecture` validates one) builds every network a model holds.
 
-* :func:`loads_head` — decoder head ξ (n) → Dense 64, 64, 32 → [Cp (11), C_L, C_D, α̃, α̃̇]
-  (one linear output layer of 15 units, sliced by :data:`LOADS_OUTPUTS`).
-* :func:`vorticity_decoder` — ξ → Dense 128, 256, 288 → reshape (4, 6, 12) → Conv 4, 4 →
-  Up 5 → Conv 8, 8 → Up 2 → Conv 16, 16 → Up 2 → Conv 32, 32 → Conv 1 → (1, 120, 240).
-* :func:`forecast_mlp` — neural-ODE right-hand side 10 → 128 → 256 → 128 → 10.
-* :class:`NeuralODEStep` — the one-step Markov map f_W(ξ) = ξ + Φ_Δt (RK4 or forward Euler).
+* loads head ξ (n) → Dense 64, 64, 32 → [Cp (11), C_L, C_D, α̃, α̃̇] (one linear output layer of
+  15 units, sliced by :data:`LOADS_OUTPUTS`); :func:`pressure_head` is its Cp part.
+* :class:`Encoder` and :func:`build_vorticity_decoder` (Table A.1's conv stages, any field shape).
+* the neural-ODE right-hand side n → 128 → 256 → 128 → n (Table A.2) and :class:`NeuralODEStep`,
+  the one-step Markov map f_W(ξ) = ξ + Φ_Δt (RK4 or forward Euler).
 
-Tanh everywhere except the output layers (linear), Xavier-uniform weights and zero biases.
-Until trained weights exist, :func:`build_latent_model` makes a seeded random stand-in; it
-does not touch torch's global random state.
+Tanh everywhere except the output layers (linear), Xavier-uniform weights and zero biases
+(seeded without touching torch's global random state).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -24,7 +22,6 @@ from .errors import ConfigError
 LOADS_OUTPUTS = {"cp": slice(0, 11), "CL": slice(11, 12), "CD": slice(12, 13),
                  "alpha": slice(13, 14), "alphadot": slice(14, 15)}
 N_LOADS = 15
-FIELD_SHAPE = (120, 240)  # (ny, nx) of the recorded crop
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
@@ -37,11 +34,6 @@ def mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def loads_head(n: int = 10) -> nn.Sequential:
-    """ξ → (M, 15): Cp(11), C_L, C_D, α̃, α̃̇ (Table A.1, 'Loads and kinematics')."""
-    return mlp([n, 64, 64, 32, N_LOADS])
-
-
 def pressure_head(loads: nn.Sequential) -> nn.Sequential:
     """The pressure part of a loads head: same trunk, output rows 0..10 (10→64→64→32→11).
 
@@ -52,28 +44,6 @@ def pressure_head(loads: nn.Sequential) -> nn.Sequential:
         out.weight.copy_(last.weight[LOADS_OUTPUTS["cp"]])
         out.bias.copy_(last.bias[LOADS_OUTPUTS["cp"]])
     return nn.Sequential(*list(loads)[:-1], out)
-
-
-def _conv(a: int, b: int) -> nn.Conv2d:
-    return nn.Conv2d(a, b, kernel_size=3, padding=1)
-
-
-def vorticity_decoder(n: int = 10) -> nn.Sequential:
-    """ξ → (M, 1, 120, 240) vorticity (Table A.1, decoder 'Vorticity')."""
-    t = nn.Tanh
-    return nn.Sequential(
-        nn.Linear(n, 128), t(), nn.Linear(128, 256), t(), nn.Linear(256, 288), t(),
-        nn.Unflatten(1, (4, 6, 12)),
-        _conv(4, 4), t(), _conv(4, 4), t(), nn.Upsample(scale_factor=5, mode="nearest"),
-        _conv(4, 8), t(), _conv(8, 8), t(), nn.Upsample(scale_factor=2, mode="nearest"),
-        _conv(8, 16), t(), _conv(16, 16), t(), nn.Upsample(scale_factor=2, mode="nearest"),
-        _conv(16, 32), t(), _conv(32, 32), t(), _conv(32, 1),
-    )
-
-
-def forecast_mlp(n: int = 10) -> nn.Sequential:
-    """Neural-ODE right-hand side g(ξ): 10 → 128 → 256 → 128 → 10 (Table A.2)."""
-    return mlp([n, 128, 256, 128, n])
 
 
 def explicit_step(g, x, h: float, method: str = "rk4"):
@@ -116,40 +86,6 @@ def xavier_init_(module: nn.Module) -> nn.Module:
     return module
 
 
-@dataclass
-class LatentModel:
-    """The networks the estimator needs: forecast step and the two decoder heads."""
-
-    forecast: NeuralODEStep
-    loads: nn.Sequential
-    vorticity: nn.Sequential
-    n: int
-
-    @property
-    def pressure(self) -> nn.Sequential:
-        return pressure_head(self.loads)
-
-
-def build_latent_model(seed: int = 0, n: int = 10, dt: float = 0.024, method: str = "rk4",
-                       dtype: torch.dtype = torch.float32, rhs_scale: float = 1.0
-                       ) -> LatentModel:
-    """Seeded random stand-in with the paper's shapes (Xavier init, zero biases).
-
-    ``rhs_scale`` multiplies the forecast MLP's output layer (a random tanh MLP makes a
-    fast, arbitrary vector field; a smaller scale gives gentler dynamics for examples)."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        rhs = xavier_init_(forecast_mlp(n))
-        loads = xavier_init_(loads_head(n))
-        vort = xavier_init_(vorticity_decoder(n))
-    with torch.no_grad():
-        rhs[-1].weight.mul_(rhs_scale)
-    model = LatentModel(NeuralODEStep(rhs, dt, method), loads, vort, n)
-    for m in (model.forecast, model.loads, model.vorticity):
-        m.to(dtype).eval().requires_grad_(False)
-    return model
-
-
 # ------------------------------------------------------------------ the trainable autoencoder
 #: Table A.1 at 120 × 240 (the ``paper`` configuration); every key is stored in a model card.
 PAPER_ARCHITECTURE: dict = {
@@ -170,6 +106,11 @@ PAPER_ARCHITECTURE: dict = {
     "f_inv_layers": [128, 128],
     "forecast_layers": [128, 256, 128],
 }
+
+
+#: decoder families: "conv" (the Table A.1 autoencoder) or "pod" (POD-DL-ROM: MLPs between the latent
+#: state and the coefficients of a POD basis stored with the weights; keys ``family``, ``pod_modes``)
+FAMILIES = ("conv", "pod")
 
 
 def stage_sizes(arch: dict) -> list[tuple[int, int]]:
@@ -204,6 +145,14 @@ def check_architecture(arch: dict) -> dict:
     if int(arch["first_stride"]) < 1 or int(arch["latent_dim"]) < 1:
         raise ConfigError("architecture", (arch["first_stride"], arch["latent_dim"]),
                           "first_stride ≥ 1 and latent_dim ≥ 1")
+    family = arch.get("family", "conv")  # optional key: cards before the POD variant lack it
+    if family not in FAMILIES:
+        raise ConfigError("architecture.family", family, f"one of {FAMILIES}")
+    if family == "pod":
+        m = arch.get("pod_modes")
+        ny, nx = (int(v) for v in arch["field_shape"])
+        if not (isinstance(m, int) and not isinstance(m, bool) and 1 <= m <= ny * nx):
+            raise ConfigError("architecture.pod_modes", m, f"an integer in [1, {ny * nx}] (the POD basis size)")
     return arch
 
 
@@ -321,6 +270,99 @@ class CropTo(nn.Module):
         return x[..., : self.shape[0], : self.shape[1]]
 
 
+class PODDecoder(nn.Module):
+    """POD-DL-ROM decoder (Fresca & Manzoni, CMAME 2022): ξ (B, n) → MLP → normalised POD
+    coefficients q̃ (B, N) → ω_n = μ + (s ⊙ q̃) V, shape (B, 1, ny, nx).
+
+    Buffers (saved with the weights): ``mean`` μ (P,), ``modes`` V (N, P) with orthonormal rows,
+    ``scale`` s (N,) the coefficients' standard deviations over the training split; P = ny · nx.
+    Until :func:`set_pod_basis` fills them, V holds the first N unit vectors and μ = 0, s = 1."""
+
+    def __init__(self, arch: dict):
+        super().__init__()
+        check_architecture(arch)
+        self.field_shape = tuple(int(v) for v in arch["field_shape"])
+        N, P = int(arch["pod_modes"]), self.field_shape[0] * self.field_shape[1]
+        self.mlp = mlp([int(arch["latent_dim"]), *arch["decoder_dense"], N])
+        self.register_buffer("mean", torch.zeros(P))
+        self.register_buffer("modes", torch.eye(N, P))
+        self.register_buffer("scale", torch.ones(N))
+
+    def coefficients(self, xi: torch.Tensor) -> torch.Tensor:
+        """Normalised coefficients q̃ (B, N) of the decoded field."""
+        return self.mlp(xi)
+
+    def forward(self, xi: torch.Tensor) -> torch.Tensor:
+        q = self.mlp(xi) * self.scale
+        return torch.addmm(self.mean, q, self.modes).reshape(-1, 1, *self.field_shape)
+
+    def project(self, omega: torch.Tensor) -> torch.Tensor:
+        """ω_n (B, 1, ny, nx) or (B, ny, nx) → its normalised coefficients q̃ = V(ω − μ) / s."""
+        flat = omega.reshape(omega.shape[0], -1)
+        return ((flat - self.mean) @ self.modes.T) / self.scale
+
+    def coefficient_mse(self, xi: torch.Tensor, q: torch.Tensor, residual: torch.Tensor) -> torch.Tensor:
+        """mean over snapshots and nodes of (ω̂ − ω)², from the target's normalised coefficients
+        ``q`` (B, N) and its squared projection residual ``residual`` (B,) = ‖ω − μ − (s ⊙ q) V‖²:
+        with orthonormal V the field error is the coefficient error plus the residual."""
+        d = (self.mlp(xi) - q) * self.scale
+        return (torch.sum(d ** 2) + torch.sum(residual)) / (q.shape[0] * self.mean.shape[0])
+
+    def decode_columns(self, xi: torch.Tensor, columns) -> torch.Tensor:
+        """(B, ny, k): the decoded field on crop columns ``columns`` only (what the slices observe)."""
+        ny, nx = self.field_shape
+        idx = (torch.arange(ny, device=self.modes.device)[:, None] * nx
+               + torch.as_tensor(list(columns), device=self.modes.device)[None, :]).reshape(-1)
+        q = self.mlp(xi) * self.scale
+        return torch.addmm(self.mean[idx], q, self.modes[:, idx]).reshape(xi.shape[0], ny, len(columns))
+
+
+class PODEncoder(nn.Module):
+    """(ω_n, kin) → ξ for the POD family: project on the decoder's basis (q̃, no parameters of
+    its own: it reads ``basis``'s buffers, so the basis is stored once), concatenate the
+    kinematics branch, dense layers ``encoder_dense`` to ξ (linear output)."""
+
+    def __init__(self, arch: dict, basis: PODDecoder):
+        super().__init__()
+        self.field_shape = tuple(int(v) for v in arch["field_shape"])
+        self.kinematics = bool(arch["kinematics"])
+        self.__dict__["_basis"] = basis  # a reference, not a submodule: its buffers are the decoder's
+        n_cat = int(arch["pod_modes"])
+        if self.kinematics:
+            self.kin = mlp([2, *arch["kinematics_layers"]])
+            self.kin.append(nn.Tanh())
+            n_cat += arch["kinematics_layers"][-1]
+        else:
+            self.kin = None
+        self.head = mlp([n_cat, *arch["encoder_dense"], int(arch["latent_dim"])])
+
+    def from_coefficients(self, q: torch.Tensor, kin: torch.Tensor | None = None) -> torch.Tensor:
+        z = q
+        if self.kinematics:
+            if kin is None or kin.ndim != 2 or kin.shape[1] != 2 or kin.shape[0] != q.shape[0]:
+                raise ConfigError("kin", None if kin is None else tuple(kin.shape),
+                                  f"(B, 2) scaled α̃, α̃̇ for B = {q.shape[0]}")
+            z = torch.cat([q, self.kin(kin)], dim=1)
+        return self.head(z)
+
+    def forward(self, omega: torch.Tensor, kin: torch.Tensor | None = None) -> torch.Tensor:
+        if omega.ndim != 4 or tuple(omega.shape[2:]) != self.field_shape or omega.shape[1] != 1:
+            raise ConfigError("omega", tuple(omega.shape), f"(B, 1, {self.field_shape[0]}, "
+                                                            f"{self.field_shape[1]})")
+        return self.from_coefficients(self._basis.project(omega), kin)
+
+
+def set_pod_basis(decoder: PODDecoder, mean, modes, scale) -> None:
+    """Fill a :class:`PODDecoder`'s basis in place (the encoder sees it through its reference)."""
+    with torch.no_grad():
+        for name, v in (("mean", mean), ("modes", modes), ("scale", scale)):
+            buf = getattr(decoder, name)
+            v = torch.as_tensor(v, dtype=buf.dtype)
+            if tuple(v.shape) != tuple(buf.shape):
+                raise ConfigError(f"pod {name}", tuple(v.shape), f"{tuple(buf.shape)}")
+            buf.copy_(v)
+
+
 def build_networks(arch: dict, seed: int | None = None) -> dict[str, nn.Module]:
     """All networks of a model, Xavier-initialised (seeded without touching the global RNG
     when ``seed`` is given): encoder, decoder (vorticity), loads, f_inv, forecast rhs."""
@@ -328,9 +370,15 @@ def build_networks(arch: dict, seed: int | None = None) -> dict[str, nn.Module]:
     n = int(arch["latent_dim"])
 
     def make() -> dict[str, nn.Module]:
+        if arch.get("family", "conv") == "pod":
+            dec = xavier_init_(PODDecoder(arch))
+            enc, dec = xavier_init_(PODEncoder(arch, dec)), dec
+        else:
+            enc = xavier_init_(Encoder(arch))
+            dec = xavier_init_(build_vorticity_decoder(arch))
         return {
-            "encoder": xavier_init_(Encoder(arch)),
-            "decoder": xavier_init_(build_vorticity_decoder(arch)),
+            "encoder": enc,
+            "decoder": dec,
             "loads": xavier_init_(mlp([n, *arch["loads_layers"], N_LOADS])),
             "f_inv": xavier_init_(mlp([int(arch["n_sensors"]), *arch["f_inv_layers"], n])),
             "rhs": xavier_init_(mlp([n, *arch["forecast_layers"], n])),

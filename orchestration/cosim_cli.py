@@ -31,7 +31,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="probability that a sensor reading is dropped, in [0, 1) (default 0)")
     p.add_argument("--order", choices=["gauss-seidel", "jacobi", "jacobi-chain"], default="gauss-seidel",
                    help="coupling order: gauss-seidel (the estimator sees this step's reading, the default), "
-                        "jacobi, or jacobi-chain (the SSP chain's one-step delays)")
+                        "jacobi, or jacobi-chain (solver → sensor FMU → estimator as a chain; pressure only)")
     p.add_argument("--slices", choices=["none", "1", "3"], default="none",
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")

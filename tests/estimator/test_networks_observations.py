@@ -150,7 +150,7 @@ def test_concat_blocks_and_variances(model):
 def test_mask_errors():
     with pytest.raises(ValueError, match=r"mask: shape \(10, 10\)"):
         ob.masked_vorticity(None, np.ones((10, 10), bool), field_shape=(120, 240))
-    with pytest.raises(ValueError, match="xs"):
+    with pytest.raises(ValueError, match="slice x"):
         ob.slice_mask(X, Y, [5.0])
 
 

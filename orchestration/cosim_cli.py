@@ -50,14 +50,14 @@ def cmd_cosim(args: argparse.Namespace) -> int:
 
     from . import outputs
     from .errors import CosimError
-    from .figures import decoded_truth, plot_run, save_summary
+    from .figures import decoded_truth, plot_run, report_health, save_summary
     from .master import CosimCase, errors, run
     from .outputs import output_paths, output_stem
     from .recorder import McapRecorder
 
     if not (args.model / "card.json").is_file():
         print(f"latentgust cosim: error: no trained model at {args.model} (expected card.json and "
-              "weights.safetensors there). Train and export it first (issue 13: the CPU model goes to "
+              "weights.safetensors there). Train it first (make data; make train: the CPU model goes to "
               "models/latentgust-cpu-v2/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
         return 2
     est_id = "LatentGustEstimatorC" if args.estimator == "native" else "LatentGustEstimator"
@@ -106,6 +106,6 @@ def cmd_cosim(args: argparse.Namespace) -> int:
           f"C_D RMSE {e['rmse_C_D']:.4f}, α RMSE {e['rmse_alpha_deg']:.2f}° (goal ≤ 2°), "
           f"α̇ RMSE {e['rmse_alpha_dot']:.4f}, ε = {e['epsilon']:.3f} (goal ≤ 0.2)")
     print(f"truth inside mean ± 2σ: C_L {100 * e['coverage_C_L']:.0f} %, α {100 * e['coverage_alpha']:.0f} % "
-          "(goal ≥ 90 %)")
+          "(goal 90–99 %)")
     print(f"recording → {paths['mcap']}\nfigure    → {png}\nsummary   → {nc}")
-    return 0
+    return report_health(res, "latentgust cosim")

@@ -296,7 +296,8 @@ class _Link:
         e = dict(zip(EST + HEALTH, self.est.real(EST + HEALTH), strict=True))
         cpe = self.est.real(CP_EST)
         e["Cp_mean"], e["Cp_std"] = cpe[:N_SENSORS], cpe[N_SENSORS:]
-        e["n_assimilated"] = int(self.est.integer(["n_assimilated"])[0])  # Cp sensors + slice/PIV nodes used
+        n_used, n_rej, status = self.est.integer(["n_assimilated", "n_rejected", "ensemble_status"])
+        e.update(n_assimilated=int(n_used), n_rejected=int(n_rej), ensemble_status=int(status))  # health (issue 25)
         return e
 
 
@@ -379,4 +380,20 @@ def errors(res: CosimResult) -> dict:
         if np.isfinite(ef).all() and np.linalg.norm(tf) > 0:
             eps.append(float(np.linalg.norm(ef - tf) / np.linalg.norm(tf)))
     out["epsilon"] = float(np.mean(eps)) if eps else float("nan")
+    out.update(calibration(res))
+    return out
+
+
+def calibration(res: CosimResult) -> dict:
+    """Per quantity, over cycles 1…K and over the gust window (``orchestration.scores``): coverage at
+    ±1σ/±2σ, spread–skill ratio, CRPS, PIT histogram; keys ``cal_<q>`` and ``cal_gust_<q>``."""
+    from .scores import finish, gust_window, sums
+
+    t = np.asarray(res.t)[1:]
+    win = gust_window(t, float(res.case.t0))
+    out = {}
+    for q in LOADS:
+        m, s, x = (np.asarray(a)[1:] for a in (res.estimate[f"{q}_mean"], res.estimate[f"{q}_std"], res.truth[q]))
+        out[f"cal_{q}"] = finish(sums(m, s, x))
+        out[f"cal_gust_{q}"] = finish(sums(m[win], s[win], x[win]))
     return out

@@ -21,6 +21,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from pythonfmu.enums import Fmi2Status
 
 from latentgust_contract.card import CardSummary
 from latentgust_contract.fmu import ContractSlave, Refused
@@ -42,6 +43,7 @@ class LatentGustEstimator(ContractSlave):
         v.update(Cp=np.full(N_SENSORS, np.nan), omega_slice=np.full((N_SLICES, N_SLICE_ROWS), np.nan),
                  Cp_mean=np.zeros(N_SENSORS), Cp_std=np.zeros(N_SENSORS), xi_mean=np.zeros(N_LATENT_MAX),
                  xi_std=np.zeros(N_LATENT_MAX), innovation_rms=0.0, spread=0.0, n_assimilated=0, cycle=0,
+                 n_rejected=0, rejected_total=0, ensemble_status=0, prior_inflation=1.0,
                  latent_dim=0, model_dt=0.0, card_digest="", card_summary="", n_slices=0,
                  slice_x=np.full(N_SLICES, np.nan), slice_node_x=np.full(N_SLICES, np.nan))
         self.values = v
@@ -129,6 +131,8 @@ class LatentGustEstimator(ContractSlave):
         for _ in range(m - 1):  # forecast-only cycles: nothing measured before the step's end
             self._est.step(np.full(N_SENSORS, np.nan), None if sl is None else np.full_like(sl, np.nan), None)
         self._est.step(cp.copy(), sl, piv)
+        for msg in self._est.messages:  # dropped readings, a collapsed ensemble: fmi2Warning (the status shim)
+            self.log(msg, Fmi2Status.warning)
         self._t = current_time + step_size
         self._publish()
         if self._est.k % self.p["vorticity_every"] == 0:
@@ -143,8 +147,10 @@ class LatentGustEstimator(ContractSlave):
             v[f"{q}_mean"], v[f"{q}_std"] = s[q]
         v["Cp_mean"], v["Cp_std"] = s["Cp"]
         v["xi_mean"][:n], v["xi_std"][:n] = s["xi"]
-        v.update(spread=s["spread"], innovation_rms=self._est.innovation_rms, n_assimilated=self._est.n_assimilated,
-                 cycle=self._est.k)
+        e = self._est
+        v.update(spread=s["spread"], innovation_rms=e.innovation_rms, n_assimilated=e.n_assimilated, cycle=e.k,
+                 n_rejected=e.n_rejected + e.n_stuck, rejected_total=e.rejected_total, ensemble_status=e.status,
+                 prior_inflation=e.prior_inflation)
 
     def _write_vorticity(self) -> None:
         for key, field in (("vorticity_file", self._est.vorticity_mean),

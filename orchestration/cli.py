@@ -11,6 +11,15 @@ from pathlib import Path
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
+GUST_HELP = {"Dx": "streamwise body-force amplitude D_x (U∞²/c; default 2)",
+             "Dy": "transverse body-force amplitude D_y (U∞²/c; default 0)",
+             "sigma": "spatial width σ_x = σ_y (chords)", "sigma-x": "streamwise width σ_x (chords; default 0.1)",
+             "sigma-y": "transverse width σ_y (chords; default 0.1)",
+             "sigma-t": "duration σ_t (convective times; default 0.1)",
+             "x0": "centre x₀ (chords; default -0.8)", "y0": "centre y₀ (chords; default 0)",
+             "t0": "peak time t₀ (convective times; default 1)"}
+
+
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     from solver_fmu.cases import CASES
 
@@ -23,13 +32,13 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--re", type=float, help="Reynolds number U∞c/ν (default 100)")
     g.add_argument("--dx", type=float, help="grid spacing Δx/c (default 0.02)")
     g.add_argument("--domain", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
-                   help="vorticity domain (default -2 4 -2 2)")
+                   help="vorticity domain (chords; default -2 4 -2 2)")
     g.add_argument("--wake", choices=["drop", "buffer"],
                    help="vorticity reaching the domain edge: 'buffer' (kept as coarse vortex blobs that go on "
                         "acting on the flow, the default: docs/journal/2026-12-15-wake.md) or 'drop' "
                         "(the paper's rule)")
     g.add_argument("--crop", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
-                   help="recorded vorticity window (default -1.5 3.3 -1.2 1.2); must lie inside the domain")
+                   help="recorded vorticity window (chords; default -1.5 3.3 -1.2 1.2); must lie inside the domain")
     g.add_argument("--t-final", type=float, help="duration in convective times (default 6)")
     g.add_argument("--dt", type=float, help="fixed solver step; must divide --store-interval "
                                            "(default: adaptive, Δt = interval/k)")
@@ -39,35 +48,48 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
                    help="store every N solver steps of a constant Δt (instead of --store-interval)")
     g.add_argument("--store-interval", type=float,
                    help="store exactly every Δt_store (default 0.024: the paper's cadence, the forecast's step)")
-    g.add_argument("--max-snapshots", type=int)
-    g.add_argument("--start", choices=["steady", "rest"])
-    g.add_argument("--precursor-time", type=float)
+    g.add_argument("--max-snapshots", type=int, help="most snapshots stored (a count; default: no limit)")
+    g.add_argument("--start", choices=["steady", "rest"],
+                   help="initial flow: 'steady' (the precursor's state at α₀, the default) or 'rest'")
+    g.add_argument("--precursor-time", type=float, help="duration of the steady precursor (convective times c/U∞)")
     b = p.add_argument_group("body")
-    b.add_argument("--body", choices=["naca0012", "circle", "ellipse", "flat_plate"])
-    b.add_argument("--body-size", type=float, help="chord or diameter")
-    b.add_argument("--body-center", type=float, nargs=2)
-    b.add_argument("--body-thickness", type=float, help="ellipse axis ratio")
+    b.add_argument("--body", choices=["naca0012", "circle", "ellipse", "flat_plate"],
+                   help="body shape (default naca0012)")
+    b.add_argument("--body-size", type=float, help="chord or diameter (chords; default 1)")
+    b.add_argument("--body-center", type=float, nargs=2, metavar=("X", "Y"), help="body centre (chords)")
+    b.add_argument("--body-thickness", type=float, help="ellipse axis ratio (dimensionless)")
     b.add_argument("--body-spacing", type=float, help="surface-point spacing in Δx (default 1.4)")
     b.add_argument("--delta", choices=["smooth3", "roma3", "peskin4"],
                    help="regularized delta function (default smooth3)")
     m = p.add_argument_group("motion (angles in degrees)")
-    m.add_argument("--motion", choices=["ramp", "fixed", "table"])
-    m.add_argument("--alpha0", type=float)
-    m.add_argument("--delta-alpha", type=float)
-    m.add_argument("--t-ramp", type=float)
-    m.add_argument("--K", type=float, help="pitch rate K = α̇₀c/(2U∞)")
-    m.add_argument("--a-s", type=float)
-    m.add_argument("--pivot", type=float, nargs=2)
+    m.add_argument("--motion", choices=["ramp", "fixed", "table"],
+                   help="pitch motion: 'ramp' (Eldredge smoothed ramp, the default), 'fixed' (α = α₀) or 'table'")
+    m.add_argument("--alpha0", type=float, help="initial angle of attack α₀ (degrees; default 0)")
+    m.add_argument("--delta-alpha", type=float, help="ramp amplitude Δα (degrees; default 30)")
+    m.add_argument("--t-ramp", type=float, help="ramp start time t_r (convective times; default 1)")
+    m.add_argument("--K", type=float, help="pitch rate K = α̇₀c/(2U∞) (dimensionless; default 0.125)")
+    m.add_argument("--a-s", type=float, help="ramp smoothing a_s (1/convective time; default 11)")
+    m.add_argument("--pivot", type=float, nargs=2, metavar=("X", "Y"),
+                   help="pitch axis in body coordinates (chords; default 0.25 0)")
     m.add_argument("--alpha-table", type=Path, help="CSV with columns t, alpha_deg (motion=table)")
     q = p.add_argument_group("gust (Gaussian body force)")
-    q.add_argument("--gust", action=argparse.BooleanOptionalAction, default=None)
-    for name in ("Dx", "Dy", "sigma", "sigma-x", "sigma-y", "sigma-t", "x0", "y0", "t0"):
-        q.add_argument(f"--{name}", type=float, dest=f"g_{name.replace('-', '_')}")
+    q.add_argument("--gust", action=argparse.BooleanOptionalAction, default=None,
+                   help="add (--gust) or remove (--no-gust) the gust; any gust option below implies --gust")
+    for name, text in GUST_HELP.items():
+        q.add_argument(f"--{name}", type=float, dest=f"g_{name.replace('-', '_')}", help=text)
     o = p.add_argument_group("output")
     o.add_argument("--out", type=Path, help="data file (.h5 or .nc: the same NetCDF4/HDF5 format)")
     o.add_argument("--plot", type=Path, help="figure (.png, .pdf or .svg)")
     o.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_simulate)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def build_config(args: argparse.Namespace):
@@ -96,9 +118,12 @@ def build_config(args: argparse.Namespace):
         expected = "a CSV file with two columns t, alpha_deg"
         if not args.alpha_table.is_file():
             raise ConfigError("--alpha-table", str(args.alpha_table), f"an existing file ({expected})")
-        try:
-            table = np.loadtxt(args.alpha_table, delimiter=",", ndmin=2, comments="#")
-        except (OSError, ValueError) as err:
+        try:  # a first line of column names (t,alpha_deg, as the help says) is a header
+            with open(args.alpha_table, encoding="utf-8") as f:
+                first = f.readline().replace(",", " ").split()
+            header = bool(first) and not all(_is_number(v) for v in first)
+            table = np.loadtxt(args.alpha_table, delimiter=",", ndmin=2, comments="#", skiprows=int(header))
+        except (OSError, ValueError, UnicodeDecodeError) as err:
             raise ConfigError("--alpha-table", str(args.alpha_table), f"{expected} ({err})") from None
         if table.shape[1] != 2:
             raise ConfigError("--alpha-table", str(args.alpha_table), f"{expected}, got {table.shape[1]} columns")
@@ -174,12 +199,42 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from solver_fmu.errors import SolverError
 
+    from .outputs import Interrupted
+
     args = make_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with Interrupted() as stop:  # Ctrl-C and SIGTERM unwind (every temporary file goes): one line
+            return int(args.func(args) or 0)
     except SolverError as err:
-        print(f"latentgust: error: {err}", file=sys.stderr)
+        print(f"latentgust: error: {_in_flags(err)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"latentgust {args.command}: {stop.message}", file=sys.stderr)
+        return stop.code
+
+
+#: solver-config parameters as the simulate flags that set them (messages in the user's words)
+FLAG_OF = {"reynolds": "--re", "gust.sigma_x": "--sigma-x (or --sigma)", "gust.sigma_y": "--sigma-y (or --sigma)",
+           "gust.sigma_t": "--sigma-t", "gust.Dx": "--Dx", "gust.Dy": "--Dy", "gust.x0": "--x0", "gust.y0": "--y0",
+           "gust.t0": "--t0", "body.size": "--body-size", "body.center": "--body-center",
+           "body.thickness": "--body-thickness", "body.spacing_factor": "--body-spacing", "motion.K": "--K",
+           "motion.alpha0": "--alpha0 (degrees)", "motion.delta_alpha": "--delta-alpha (degrees)",
+           "motion.t_ramp": "--t-ramp", "motion.a_s": "--a-s", "motion.pivot": "--pivot",
+           "motion.table_t": "--alpha-table (column t)", "motion.table_alpha": "--alpha-table (column alpha_deg)"}
+SAME_NAME = {"dx", "dt", "cfl", "domain", "crop", "t_final", "max_snapshots", "precursor_time", "store_every",
+             "store_interval", "wake"}  # parameters whose flag is their name
+
+
+def _in_flags(err) -> str:
+    """The error with its config parameter named by the flag of ``simulate`` that sets it."""
+    from solver_fmu.errors import ConfigError
+
+    name = getattr(err, "parameter", None)
+    if not isinstance(err, ConfigError) or name is None:
+        return str(err)
+    flag = FLAG_OF.get(name) or ("--" + name.replace("_", "-") if name in SAME_NAME else name)
+    text = str(err)
+    return text.replace(name, flag, 1) if text.startswith(name) else text
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -20,14 +21,17 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__)
     p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help=f"model artifact (default {DEFAULT_MODEL})")
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")
-    p.add_argument("--K", type=float, default=1.125)
-    p.add_argument("--Dy", type=float, default=0.58)
-    p.add_argument("--sigma", type=float, default=0.08)
-    p.add_argument("--y0", type=float, default=0.07)
-    p.add_argument("--t0", type=float, default=0.5)
+    p.add_argument("--K", type=float, default=1.125, help="pitch rate K = α̇₀c/(2U∞) (dimensionless; default 1.125)")
+    p.add_argument("--Dy", type=float, default=0.58, help="gust transverse body-force amplitude (U∞²/c; default 0.58)")
+    p.add_argument("--sigma", type=float, default=0.08, help="gust width σ (chords; default 0.08)")
+    p.add_argument("--y0", type=float, default=0.07, help="gust centre y₀ (chords; default 0.07)")
+    p.add_argument("--t0", type=float, default=0.5, help="gust peak time t₀ (c/U∞; default 0.5)")
     p.add_argument("--t-final", type=float, default=6.0, help="duration (c/U∞; default 6: the paper's 250 snapshots)")
-    p.add_argument("--dropout", type=float, default=0.0)
-    p.add_argument("--order", choices=["gauss-seidel", "jacobi", "jacobi-chain"], default="gauss-seidel")
+    p.add_argument("--dropout", type=float, default=0.0,
+                   help="probability that a sensor reading is dropped, in [0, 1) (default 0)")
+    p.add_argument("--order", choices=["gauss-seidel", "jacobi", "jacobi-chain"], default="gauss-seidel",
+                   help="coupling order: gauss-seidel (the estimator sees this step's reading, the default), "
+                        "jacobi, or jacobi-chain (solver → sensor FMU → estimator as a chain; pressure only)")
     p.add_argument("--slices", choices=["none", "1", "3"], default="none",
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")
@@ -79,13 +83,16 @@ def cmd_cosim(args: argparse.Namespace) -> int:
             print(f"\r  step {k}/{n}", end="" if k < n else "\n", flush=True)
 
     try:
-        with outputs.staged(paths) as tmp:  # the set moves into place only when all of it is written
+        with outputs.Interrupted() as stop, outputs.staged(paths) as tmp:  # the set moves in last
             rec = McapRecorder(tmp["mcap"])
             res = run(fmus["LatentGustSolver"], fmus[est_id], case, model_path=args.model,
                       recorder=rec, progress=progress)
             plot_run(res, tmp["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
             save_summary(res, tmp["nc"])
-    except (CosimError, OSError) as err:
+    except (CosimError, OSError, KeyboardInterrupt) as err:
+        if stop.signum is not None or isinstance(err, KeyboardInterrupt):  # an FMU may report it as fmi2Error
+            print(f"latentgust cosim: {stop.message} (no output written; an earlier set is kept)", file=sys.stderr)
+            return stop.code
         print(f"latentgust cosim: error: {err} (no output written; an earlier set is kept)", file=sys.stderr)
         return 2
     png, nc = paths["png"], paths["nc"]
@@ -94,7 +101,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     obs = "pressure" + (f" + {len(res.slice_x)} slice(s) at x = {list(res.slice_x)}" if res.slice_x else " only")
     print(f"co-simulated {res.t[-1]:.3f} c/U∞ ({obs}) in {tm['steps']} steps ({tm['per_step_ms']:.0f} ms/step; "
           f"set-up {tm['estimator_init_s'] + tm['solver_init_s']:.1f} s)")
-    print(f"C_L RMSE {e['rmse_C_L']:.4f} ({100 * e['rmse_C_L_rel_range']:.1f} % of its range; goal ≤ 5 %), "
+    rel = outputs.range_text(e) + ("; goal ≤ 5 %" if math.isfinite(e["rmse_C_L_rel_range"]) else "")
+    print(f"C_L RMSE {e['rmse_C_L']:.4f} ({rel}), "
           f"C_D RMSE {e['rmse_C_D']:.4f}, α RMSE {e['rmse_alpha_deg']:.2f}° (goal ≤ 2°), "
           f"α̇ RMSE {e['rmse_alpha_dot']:.4f}, ε = {e['epsilon']:.3f} (goal ≤ 0.2)")
     print(f"truth inside mean ± 2σ: C_L {100 * e['coverage_C_L']:.0f} %, α {100 * e['coverage_alpha']:.0f} % "

@@ -163,8 +163,8 @@ def test_runnable_example():
     ctrl = pressure_only_example(cycles=30, missing=True)
     assert out["cp_error_mean"] <= 0.5 * ctrl["cp_error_mean"], (out["cp_error_mean"], ctrl["cp_error_mean"])
     assert out["cp_error_last"] <= 0.5 * ctrl["cp_error_last"], (out["cp_error_last"], ctrl["cp_error_last"])
-    assert out["error_last"] < ctrl["error_last"], (out["error_last"], ctrl["error_last"])
-    assert out["error_mean"] < ctrl["error_mean"], (out["error_mean"], ctrl["error_mean"])
+    assert out["error_last"] <= 0.85 * ctrl["error_last"], (out["error_last"], ctrl["error_last"])
+    assert out["error_mean"] <= 0.85 * ctrl["error_mean"], (out["error_mean"], ctrl["error_mean"])
     assert out["spread_last"] < 0.7 * ctrl["spread_last"], (out["spread_last"], ctrl["spread_last"])
     assert out["CL_band"][0] <= out["CL_mean"] <= out["CL_band"][1]
     assert 1 <= out["r_obs"] <= 10 and 1 <= out["r_state"] <= 10

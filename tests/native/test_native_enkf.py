@@ -87,8 +87,10 @@ def _python_with_c_normals(core, model, settings, seed):
 def test_session_equals_online_estimator(core_for, folder, variant, model_error, center):
     core, model = core_for(folder), load_model(folder)
     M, seed = 30, 11
+    # the bare filter: the gate, the stuck-sensor detector and the predictive σ are not ported to C yet
     settings = EstimatorSettings(ensemble_size=M, variant=variant, seed=seed, model_error=model_error,
-                                 inflation=1.02, center_perturbations=center)
+                                 inflation=1.02, center_perturbations=center, innovation_gate=0, stuck_cycles=0,
+                                 predictive_error=False)
     py = _python_with_c_normals(core, model, settings, seed)
     c = core.session(ensemble_size=M, variant=variant, seed=seed, model_error=model_error, inflation=1.02,
                      center_perturbations=center)

@@ -137,7 +137,8 @@ def test_cl_error_of_a_run_too_short_for_a_range_is_not_a_percentage():
     truth = {q: np.full(n, 0.3) for q in LOADS}
     truth["C_L"] = 0.3 + 1e-6 * np.arange(n)
     est = {**{f"{q}_mean": np.full(n, 0.35) for q in LOADS}, **{f"{q}_std": np.full(n, 0.1) for q in LOADS}}
-    e = errors(SimpleNamespace(truth=truth, estimate=est, true_fields=[], est_fields=[]))
+    e = errors(SimpleNamespace(t=0.024 * np.arange(n), case=SimpleNamespace(t0=0.5), truth=truth, estimate=est,
+                                          true_fields=[], est_fields=[]))
     assert np.isnan(e["rmse_C_L_rel_range"]) and e["C_L_range"] < 1e-5, e
 
     from orchestration.outputs import range_text
@@ -145,5 +146,6 @@ def test_cl_error_of_a_run_too_short_for_a_range_is_not_a_percentage():
     text = range_text(e)
     assert "%" not in text and "no range" in text, text
     truth["C_L"] = 0.3 + 0.5 * np.arange(n)  # a real range: the percentage is given
-    assert range_text(errors(SimpleNamespace(truth=truth, estimate=est, true_fields=[], est_fields=[]))).endswith(
+    assert range_text(errors(SimpleNamespace(t=0.024 * np.arange(n), case=SimpleNamespace(t0=0.5), truth=truth, estimate=est,
+                                          true_fields=[], est_fields=[]))).endswith(
         "% of its range")

@@ -130,7 +130,9 @@ def _record(truth, mean, std, eps_pairs, ms):
         est[f"{q}_mean"], est[f"{q}_std"] = np.asarray(m, float), np.asarray(s, float)
     return SimpleNamespace(t=t, truth=dict(zip(metrics.QUANTITIES, map(np.asarray, truth), strict=True)),
                            estimate=est, true_fields=np.asarray([a for a, _ in eps_pairs], float),
-                           est_fields=np.asarray([b for _, b in eps_pairs], float), timings={"per_step_ms": ms})
+                           est_fields=np.asarray([b for _, b in eps_pairs], float), timings={"per_step_ms": ms},
+                           case=SimpleNamespace(t0=0.5),  # the gust window's onset
+                           readings=np.zeros((len(t), 11)))  # every sensor read
 
 
 def test_metrics_table_equals_a_hand_computation():

@@ -149,11 +149,10 @@ def test_estimator_divergence_is_an_error_with_its_message(fmus, model_path):
     with FMU(fmus["estimator"], "e") as e:
         e.initialize({"model_path": str(model_path), "ensemble_size": 20, "inflation": 1e300})
         e.set(dict(zip(CP, np.linspace(-1.0, 0.5, 11), strict=True)))
-        with np.errstate(over="ignore"):
-            e.do_step(0.0, H)  # anomalies ≈ 1e298: still finite
-            err = _fails(e.do_step, H, H, match="NonFiniteEnsembleError")  # × 1e300: inf
-        assert any("at cycle 2: analysis ensemble" in m for m in err.messages)
-        _fails(e.do_step, 2 * H, H, match="in state 'failed'")
+        with np.errstate(over="ignore"):  # anomalies ≈ 1e298: finite, but their spread overflows to inf
+            err = _fails(e.do_step, 0.0, H, match="NonFiniteEnsembleError")
+        assert any("at cycle 1: analysis ensemble spread: inf" in m for m in err.messages)
+        _fails(e.do_step, H, H, match="in state 'failed'")
 
 
 @pytest.mark.parametrize("which", ["solver", "estimator"])

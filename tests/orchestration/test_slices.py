@@ -115,7 +115,7 @@ def test_estimator_slice_parameter_and_input_errors(fmus, model_path):
                 e.do_step(0.0, H)
         assert info.value.status == 3 and any(match in m for m in info.value.messages), info.value.messages
 
-    fails({"slices": "[5.0]"}, "xs: got 5.0")  # outside the card's crop
+    fails({"slices": "[5.0]"}, "vorticity slice x: got 5.0")  # outside the card's crop
     fails({"slices": "[-0.3, 0.5, 1.1, 1.5]"}, "at most 3")
     fails({"slices": "[-0.3, -0.31]"}, "distinct crop columns")  # both the column at x = -0.304
     fails({"slices": "[-0.3]", "noise_variance_vorticity": 0.0}, "noise_variance_vorticity")

@@ -102,7 +102,7 @@ def test_cli_failure_leaves_no_output_file(tmp_path, capsys):
 
 def test_cli_rejects_out_of_range_parameters_by_name(capsys):
     assert main(["simulate", "--re", "-5", "--quiet"]) == 2
-    assert "reynolds" in capsys.readouterr().err
+    assert "--re" in capsys.readouterr().err
 
 
 def test_cli_body_options_reach_the_config():

@@ -146,6 +146,6 @@ def test_cl_error_of_a_run_too_short_for_a_range_is_not_a_percentage():
     text = range_text(e)
     assert "%" not in text and "no range" in text, text
     truth["C_L"] = 0.3 + 0.5 * np.arange(n)  # a real range: the percentage is given
-    assert range_text(errors(SimpleNamespace(t=0.024 * np.arange(n), case=SimpleNamespace(t0=0.5), truth=truth, estimate=est,
-                                          true_fields=[], est_fields=[]))).endswith(
-        "% of its range")
+    res = SimpleNamespace(t=0.024 * np.arange(n), case=SimpleNamespace(t0=0.5), truth=truth, estimate=est,
+                          true_fields=[], est_fields=[])
+    assert range_text(errors(res)).endswith("% of its range")

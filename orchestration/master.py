@@ -296,8 +296,10 @@ class _Link:
         e = dict(zip(EST + HEALTH, self.est.real(EST + HEALTH), strict=True))
         cpe = self.est.real(CP_EST)
         e["Cp_mean"], e["Cp_std"] = cpe[:N_SENSORS], cpe[N_SENSORS:]
-        n_used, n_rej, status = self.est.integer(["n_assimilated", "n_rejected", "ensemble_status"])
-        e.update(n_assimilated=int(n_used), n_rejected=int(n_rej), ensemble_status=int(status))  # health (issue 25)
+        # health; the native estimator has no gate or collapse check yet: its runs record -1 (unknown) there
+        gated = [n for n in ("n_rejected", "ensemble_status") if n in self.est.vars]
+        values = dict(zip(["n_assimilated", *gated], self.est.integer(["n_assimilated", *gated]), strict=True))
+        e.update({n: int(values.get(n, -1)) for n in ("n_assimilated", "n_rejected", "ensemble_status")})
         return e
 
 

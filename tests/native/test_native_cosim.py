@@ -22,8 +22,10 @@ H = json.loads((TINY / "card.json").read_text())["forecast"]["dt"]
 def units(tmp_path_factory):
     from orchestration.fmubuild.build import SOLVER, build_fmu
     from orchestration.fmubuild.native import build_native_fmu
+    from orchestration.sensor_fmu.build import build_sensor_fmu
 
     out = tmp_path_factory.mktemp("units")
+    build_sensor_fmu(out)  # the master reads Cp through the sensor FMU beside the solver's
     return {"solver": build_fmu(SOLVER, out), "native": build_native_fmu(TINY, out),
             "native_shipped": build_native_fmu(SHIPPED, tmp_path_factory.mktemp("shipped"))}
 

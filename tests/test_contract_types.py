@@ -26,8 +26,7 @@ CARDS = [ROOT / "tests" / "fixtures" / "model-tiny" / "card.json", ROOT / "model
 
 
 def _card(path: Path) -> dict:
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
+    assert path.is_file(), f"{path}: both cards are committed (the fixture and the shipped model)"
     return json.loads(path.read_text())
 
 

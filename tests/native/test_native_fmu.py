@@ -97,7 +97,7 @@ def test_parameter_defaults_are_the_tables(fmu):
 
 def test_links_only_libc_and_libm(fmu, tmp_path):
     if shutil.which("ldd") is None:
-        pytest.skip("no ldd")
+        pytest.skip("no ldd (glibc's libc-bin, on every Debian machine and in CI, so CI runs this)")
     so = tmp_path / "x.so"
     so.write_bytes(zipfile.ZipFile(fmu).read(f"binaries/linux64/{ID}.so"))
     libs = [line.split()[0] for line in subprocess.run(["ldd", str(so)], capture_output=True, text=True,
@@ -153,7 +153,7 @@ def test_state_table_and_named_errors(fmu):
 def host(tmp_path_factory) -> Path:
     cc = shutil.which(os.environ.get("CC", "cc"))
     if cc is None:
-        pytest.skip("no C compiler (cc or $CC) for the test host")
+        pytest.skip("no C compiler (cc or $CC) for the test host; .ci/run installs gcc, so CI runs this")
     exe = tmp_path_factory.mktemp("chost") / "c_host"
     subprocess.run([cc, "-O1", "-o", str(exe), str(ROOT / "tests" / "orchestration" / "c_host.c"), "-ldl"], check=True)
     return exe

@@ -72,12 +72,7 @@ class ColumnDecoder:
             if not isinstance(m, (nn.Linear, nn.Unflatten, *_ELEMENTWISE)):
                 raise ConfigError("decoder", type(m).__name__, "Linear or an element-wise activation before Unflatten")
         self.field_shape = tuple(int(v) for v in field_shape)
-        cols = [int(c) for c in np.atleast_1d(columns)]
-        if not cols or any(not 0 <= c < self.field_shape[1] for c in cols):
-            raise ConfigError("columns", cols, f"crop column indices in [0, {self.field_shape[1]})")
-        self.columns = tuple(cols)
-        p = next(decoder.parameters())
-        self.dtype, self.device = p.dtype, p.device
+        self._take_columns(decoder, columns)
         # the (h, w) entering and leaving every tail layer: one probe through the full decoder
         with torch.no_grad():
             x = self.head(torch.zeros(1, self.head[0].in_features, dtype=self.dtype, device=self.device))
@@ -92,16 +87,20 @@ class ColumnDecoder:
         # one plan per column: the window [a, b) needed at each layer's input, backward from the output
         self._plans = [self._plan(c) for c in self.columns]
 
-    def _init_direct(self, decoder, columns, field_shape) -> None:
-        self.field_shape = tuple(int(v) for v in field_shape)
-        if tuple(decoder.field_shape) != self.field_shape:
-            raise ConfigError("field_shape", self.field_shape, f"the decoder's output {tuple(decoder.field_shape)}")
+    def _take_columns(self, decoder, columns) -> None:
+        """The checked column indices, and the decoder's dtype and device."""
         cols = [int(c) for c in np.atleast_1d(columns)]
         if not cols or any(not 0 <= c < self.field_shape[1] for c in cols):
             raise ConfigError("columns", cols, f"crop column indices in [0, {self.field_shape[1]})")
         self.columns = tuple(cols)
         p = next(decoder.parameters())
         self.dtype, self.device = p.dtype, p.device
+
+    def _init_direct(self, decoder, columns, field_shape) -> None:
+        self.field_shape = tuple(int(v) for v in field_shape)
+        if tuple(decoder.field_shape) != self.field_shape:
+            raise ConfigError("field_shape", self.field_shape, f"the decoder's output {tuple(decoder.field_shape)}")
+        self._take_columns(decoder, columns)
         self._direct = decoder
 
     @staticmethod

@@ -165,6 +165,13 @@ def _conv_stack(channels: list[int], c_in: int, first_stride: int = 1) -> list[n
     return layers
 
 
+def kinematics_branch(arch: dict) -> tuple[nn.Sequential, int]:
+    """The encoders' kinematics input (α̃, α̃̇) → Dense layers → Tanh, and its width."""
+    kin = mlp([2, *arch["kinematics_layers"]])
+    kin.append(nn.Tanh())
+    return kin, int(arch["kinematics_layers"][-1])
+
+
 class Encoder(nn.Module):
     """(ω_n (B, 1, ny, nx), kin (B, 2) or None) → ξ (B, n) (Table A.1 encoder).
 
@@ -194,12 +201,8 @@ class Encoder(nn.Module):
         h, w = sizes[-1]
         n_flat = c_in * h * w
         n_cat = n_flat
-        if self.kinematics:
-            self.kin = mlp([2, *arch["kinematics_layers"]])
-            self.kin.append(nn.Tanh())
-            n_cat += arch["kinematics_layers"][-1]
-        else:
-            self.kin = None
+        self.kin, n_kin = kinematics_branch(arch) if self.kinematics else (None, 0)
+        n_cat += n_kin
         self.head = mlp([n_cat, *arch["encoder_dense"], int(arch["latent_dim"])])
         self.cat_tanh = nn.Tanh()
 
@@ -328,12 +331,8 @@ class PODEncoder(nn.Module):
         self.kinematics = bool(arch["kinematics"])
         self.__dict__["_basis"] = basis  # a reference, not a submodule: its buffers are the decoder's
         n_cat = int(arch["pod_modes"])
-        if self.kinematics:
-            self.kin = mlp([2, *arch["kinematics_layers"]])
-            self.kin.append(nn.Tanh())
-            n_cat += arch["kinematics_layers"][-1]
-        else:
-            self.kin = None
+        self.kin, n_kin = kinematics_branch(arch) if self.kinematics else (None, 0)
+        n_cat += n_kin
         self.head = mlp([n_cat, *arch["encoder_dense"], int(arch["latent_dim"])])
 
     def from_coefficients(self, q: torch.Tensor, kin: torch.Tensor | None = None) -> torch.Tensor:

@@ -6,12 +6,12 @@ FMU loads."""
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
-from dataclasses import Field, asdict, field, fields, make_dataclass
+from dataclasses import Field, field, fields, make_dataclass
 
 from .errors import ContractError, CosimError
+from .records import JsonRecord
 from .signals import ESTIMATOR, N_SLICES, PY_TYPE
 
 SLICE_CHOICES = {"none": 0, "0": 0, "1": 1, "2": 2, "3": 3}
@@ -53,7 +53,7 @@ def _positive(name: str, v) -> None:
         raise CaseError(name, v, "a positive finite number")
 
 
-class _Case:
+class _Case(JsonRecord):
     """One co-simulated case. Gust/ramp parameters as in the dataset (σ = σ_x = σ_y);
     ``grid`` None takes Re, Δx, domain and crop from the model card (the master then still
     checks what the solver FMU reports). ``noise_variance`` is the estimator's Σ_y and, with
@@ -114,9 +114,6 @@ class _Case:
         if isinstance(d, bool) or not isinstance(d, float | int) or not (0.0 <= d < 1.0):
             raise CaseError("dropout", self.dropout, "a probability in [0, 1)")
 
-    def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
     @classmethod
     def from_dict(cls, d: dict):
         known = {f.name for f in fields(cls)}
@@ -124,13 +121,6 @@ class _Case:
         if extra:
             raise CaseError("case", extra, f"only the fields {sorted(known)}")
         return cls(**d)
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), sort_keys=True)
-
-    @classmethod
-    def from_json(cls, text: str):
-        return cls.from_dict(json.loads(text))
 
 
 _OWN = [

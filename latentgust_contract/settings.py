@@ -5,11 +5,11 @@ range); the others (:data:`EXTRA`) are written here."""
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import asdict, field, make_dataclass
+from dataclasses import field, make_dataclass
 
 from .errors import ContractError
+from .records import JsonRecord
 from .signals import ESTIMATOR, PY_TYPE
 
 #: the settings fields generated from the signal table → their rows
@@ -21,7 +21,7 @@ EXTRA = (("initial_latent", tuple[float, ...] | None, None),  # FMI: a JSON stri
          ("process_noise_variance", float | None, None))  # FMI 0 ↦ None: the card's Q; v > 0: Q = v·I
 
 
-class _Settings:
+class _Settings(JsonRecord):
     """Filter settings. ``noise_variance_cp`` is in normalised Cp units; ``model_error`` True adds
     the card's per-sensor representation error of the pressure head (``observation_error.cp_variance``,
     same units) to it, so Σ_y = (noise + model error) per sensor; ``initial_latent`` None: the card's
@@ -63,20 +63,6 @@ class _Settings:
     def filter_options(self) -> dict:
         """The :class:`estimator_fmu.filters.EnKF` arguments the table routes to the filter."""
         return {row.filter: getattr(self, name) for name, row in ROWS.items() if row.filter is not None}
-
-    def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, d: dict):
-        return cls(**d)
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), sort_keys=True)
-
-    @classmethod
-    def from_json(cls, text: str):
-        return cls.from_dict(json.loads(text))
 
 
 EstimatorSettings = make_dataclass(

@@ -170,6 +170,20 @@ POD_REDUCTIONS = (
     "floor of epsilon (docs/training.md)",
 )
 
+def _pod_config(name: str, ae_epochs: int, note: str) -> TrainConfig:
+    """The POD variant: windows of 25 snapshots, 8 a step, a cosine schedule; ``ae_epochs`` of budget."""
+    return TrainConfig(
+        name=name,
+        architecture=dict(POD_NETWORK),
+        ae_epochs=ae_epochs, ae_patience=ae_epochs, ae_lr=2e-3, ae_window=25, ae_batch_windows=8,
+        ae_schedule="cosine", ae_warmup=0.02, ae_lr_floor=0.01,
+        fc_epochs=300, fc_patience=50, checkpoint_interval_s=300.0, threads=1,
+        reductions=POD_REDUCTIONS + (
+            f"autoencoder {ae_epochs} epochs of 97 steps (8 windows of 25 snapshots each), cosine learning rate "
+            f"2e-3 -> 2e-5{note}; forecast 300 epochs (patience 50)",),
+    )
+
+
 CONFIGS: dict[str, TrainConfig] = {
     # Table A.1 exactly; meant for a GPU (≈ 27 min per epoch on 2 CPU cores).
     "paper": TrainConfig(name="paper"),
@@ -184,27 +198,9 @@ CONFIGS: dict[str, TrainConfig] = {
             "budget on 2 cores (docs/training.md)",),
     ),
     # Issue 24: the POD variant with windows of 25 snapshots and a cosine schedule.
-    "pod": TrainConfig(
-        name="pod",
-        architecture=dict(POD_NETWORK),
-        ae_epochs=400, ae_patience=400, ae_lr=2e-3, ae_window=25, ae_batch_windows=8,
-        ae_schedule="cosine", ae_warmup=0.02, ae_lr_floor=0.01,
-        fc_epochs=300, fc_patience=50, checkpoint_interval_s=300.0, threads=1,
-        reductions=POD_REDUCTIONS + (
-            "autoencoder 400 epochs of 97 steps (8 windows of 25 snapshots each), cosine learning rate "
-            "2e-3 -> 2e-5; forecast 300 epochs (patience 50)",),
-    ),
+    "pod": _pod_config("pod", 400, ""),
     # The v3 candidate (issue 24): the pod config at full budget (`make train-v3`, ≈ 1 h on 2 cores).
-    "cpu-v3": TrainConfig(
-        name="cpu-v3",
-        architecture=dict(POD_NETWORK),
-        ae_epochs=1000, ae_patience=1000, ae_lr=2e-3, ae_window=25, ae_batch_windows=8,
-        ae_schedule="cosine", ae_warmup=0.02, ae_lr_floor=0.01,
-        fc_epochs=300, fc_patience=50, checkpoint_interval_s=300.0, threads=1,
-        reductions=POD_REDUCTIONS + (
-            "autoencoder 1000 epochs of 97 steps (8 windows of 25 snapshots each), cosine learning rate "
-            "2e-3 -> 2e-5, best validation epoch kept; forecast 300 epochs (patience 50)",),
-    ),
+    "cpu-v3": _pod_config("cpu-v3", 1000, ", best validation epoch kept"),
     # Unit tests: seconds on a small grid.
     "tiny": TrainConfig(
         name="tiny",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from estimator_fmu.networks import NeuralODEStep
@@ -72,3 +73,65 @@ def test_batched_rollout_equals_one_case_at_a_time():
             x = step(x)
         assert steps[c] == w.shape[0] - 1
         assert abs(finals[c] - float(torch.linalg.vector_norm(x[0] - w[-1]))) < 1e-12
+
+
+class _LinearAE(torch.nn.Module):
+    """Stand-ins for the four networks of ``autoencoder_terms``: a linear encoder of the flattened
+    field (P = 6 nodes → n = 2), a linear decoder D, a linear loads head, F_inv = 0."""
+
+    def __init__(self):
+        super().__init__()
+        g = torch.Generator().manual_seed(0)
+        self.E = torch.randn(2, 6, generator=g, dtype=torch.float64)
+        self.D = torch.randn(6, 2, generator=g, dtype=torch.float64)
+        self.L = torch.randn(15, 2, generator=g, dtype=torch.float64)
+
+    def nets(self):
+        return {"encoder": lambda om, kin: om.reshape(om.shape[0], -1) @ self.E.T,
+                "decoder": lambda xi: (xi @ self.D.T).reshape(-1, 1, 2, 3),
+                "loads": lambda xi: xi @ self.L.T,
+                "f_inv": lambda cp: torch.zeros(cp.shape[0], 2, dtype=cp.dtype)}
+
+
+def _ae_batch(T=40):
+    g = torch.Generator().manual_seed(1)
+    r = lambda *s: torch.randn(*s, generator=g, dtype=torch.float64)  # noqa: E731
+    return {"vorticity": r(T, 2, 3), "cp": r(T, 11), "cl": r(T), "cd": r(T), "alpha": r(T), "alpha_dot": r(T)}
+
+
+def test_latent_noise_adds_its_expected_penalty_and_spares_the_clean_terms():
+    """With a linear decoder D, E‖D(ξ + σz) − ω‖²/P = ‖Dξ − ω‖²/P + σ² ‖D‖²_F / P: the mean of the
+    noisy vorticity term over many draws must match it; the temporal term sees the clean ξ; the
+    same generator seed gives the same draw; σ = 0 is the noise-free loss exactly."""
+    from training.train.losses import autoencoder_terms
+
+    ae, batch = _LinearAE(), _ae_batch()
+    clean = autoencoder_terms(ae.nets(), batch, kinematics=False)
+    off = autoencoder_terms(ae.nets(), batch, False, latent_noise=0.0, input_noise=0.0)
+    assert off["vorticity"] == clean["vorticity"]
+    sigma, g = 0.3, torch.Generator()
+    draws = []
+    for k in range(400):
+        t = autoencoder_terms(ae.nets(), batch, False, latent_noise=sigma, generator=g.manual_seed(k))
+        assert t["temporal"] == clean["temporal"]
+        draws.append(float(t["vorticity"]))
+    expected = float(clean["vorticity"]) + sigma**2 * float(torch.sum(ae.D**2)) / 6
+    assert abs(np.mean(draws) - expected) < 4 * np.std(draws) / np.sqrt(len(draws))
+    assert abs(np.mean(draws) - float(clean["vorticity"])) > 10 * np.std(draws) / np.sqrt(len(draws))
+    a = autoencoder_terms(ae.nets(), batch, False, latent_noise=sigma, generator=g.manual_seed(5))
+    b = autoencoder_terms(ae.nets(), batch, False, latent_noise=sigma, generator=g.manual_seed(5))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_input_noise_perturbs_the_encoder_input_only():
+    """Input noise moves ξ (so every term changes) but the targets stay the clean field: with a
+    linear encoder, E‖DE(ω + σz) − ω‖² = ‖DEω − ω‖² + σ² ‖DE‖²_F per node."""
+    from training.train.losses import autoencoder_terms
+
+    ae, batch = _LinearAE(), _ae_batch()
+    clean = float(autoencoder_terms(ae.nets(), batch, kinematics=False)["vorticity"])
+    sigma, g = 0.2, torch.Generator()
+    draws = [float(autoencoder_terms(ae.nets(), batch, False, input_noise=sigma,
+                                     generator=g.manual_seed(k))["vorticity"]) for k in range(400)]
+    expected = clean + sigma**2 * float(torch.sum((ae.D @ ae.E) ** 2)) / 6
+    assert abs(np.mean(draws) - expected) < 4 * np.std(draws) / np.sqrt(len(draws))

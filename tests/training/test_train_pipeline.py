@@ -23,9 +23,11 @@ from training.train.pipeline import train, work_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURE = ROOT / "tests" / "fixtures" / "model-tiny"
-# windows of consecutive snapshots and a cosine schedule: kill-and-resume must reproduce both
+# windows of consecutive snapshots, a cosine schedule, noise regularisation and AdamW: kill-and-resume
+# must reproduce all of them
 TINY = CONFIGS["tiny"].replace(ae_epochs=5, fc_epochs=10, fc_lr=3e-3, ae_window=8, ae_batch_windows=3,
-                               ae_schedule="cosine", ae_warmup=0.1, ae_lr_floor=0.1)
+                               ae_schedule="cosine", ae_warmup=0.1, ae_lr_floor=0.1,
+                               ae_latent_noise=0.05, ae_input_noise=0.05, ae_weight_decay=1e-3)
 
 
 @pytest.fixture(scope="module")

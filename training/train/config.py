@@ -11,6 +11,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +41,10 @@ class TrainConfig:
     ae_schedule: str = "constant"  # learning rate over the stage: constant | cosine
     ae_warmup: float = 0.0  # cosine: fraction of the stage's steps with a linear warm-up
     ae_lr_floor: float = 0.0  # cosine: final learning rate as a fraction of ae_lr
+    # regularisation (the decoder study: the autoencoder overfits 70 training cases)
+    ae_weight_decay: float = 0.0  # > 0: AdamW with this decoupled weight decay (0: Adam, v2)
+    ae_latent_noise: float = 0.0  # std of Gaussian noise on ξ before the decoder and heads (latent units)
+    ae_input_noise: float = 0.0  # std of Gaussian noise on the encoder's input (normalised field / POD coefficients)
     # forecast
     fc_epochs: int = 2000
     fc_lr: float = 1e-3
@@ -86,6 +91,10 @@ class TrainConfig:
         if not (0.0 <= self.ae_warmup < 1.0 and 0.0 <= self.ae_lr_floor <= 1.0):
             raise TrainConfigError("ae_warmup/ae_lr_floor", (self.ae_warmup, self.ae_lr_floor),
                                    "0 ≤ ae_warmup < 1 and 0 ≤ ae_lr_floor ≤ 1")
+        for f in ("ae_weight_decay", "ae_latent_noise", "ae_input_noise"):
+            v = getattr(self, f)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise TrainConfigError(f, v, "a finite number ≥ 0")
         if self.fc_window is not None and self.fc_window < 3:
             raise TrainConfigError("fc_window", self.fc_window, "None or ≥ 3")
         if set(self.ae_weights) != set(AE_WEIGHTS):

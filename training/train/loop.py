@@ -5,7 +5,9 @@ Batch order of epoch e of stage s is ``default_rng([seed, s, e]).permutation`` �
 the counters only, so a resumed run draws exactly what the uninterrupted one would have. A stage
 with a ``plan`` (the autoencoder's window sampler) draws its batches from that same generator,
 and a learning-rate ``lr_factor`` is a function of the global step (epoch · steps + step): the
-checkpoint's counters fix both, so there is no sampler or scheduler state to store.
+checkpoint's counters fix both, so there is no sampler or scheduler state to store. A stage
+with a ``generator`` (the autoencoder's noise regularisation) has it reseeded before every step
+from (seed, stage, epoch, step), so its draws too are a function of the counters.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ class Stage:
     plan: Callable[[np.random.Generator], list[list]] | None = None
     #: learning rate = base · lr_factor(global step, total steps); None: constant
     lr_factor: Callable[[int, int], float] | None = None
+    #: reseeded before each optimizer step from the counters (:func:`step_seed`); None: no draws
+    generator: torch.Generator | None = None
 
     def batches(self, epoch: int, seed: int) -> list[list]:
         rng = np.random.default_rng([seed, self.index, epoch])
@@ -52,6 +56,11 @@ class Stage:
         order = rng.permutation(self.n_batches)
         n_chunks = -(-self.n_batches // self.batch_size)
         return [order[i * self.batch_size:(i + 1) * self.batch_size].tolist() for i in range(n_chunks)]
+
+
+def step_seed(seed: int, stage: int, epoch: int, step: int) -> int:
+    """The seed of one optimizer step's draws: a function of the counters only."""
+    return int(np.random.SeedSequence([seed, stage, epoch, step]).generate_state(1, np.uint64)[0] >> 1)
 
 
 def _states(modules: dict[str, nn.Module]) -> dict:
@@ -143,6 +152,8 @@ def run_stage(stage: Stage, ckpt: Path, *, seed: int, digest: str, interval_s: f
                     f = stage.lr_factor(epoch * n_chunks + step, stage.epochs * n_chunks)
                     for g, lr in zip(stage.optimizer.param_groups, base_lr, strict=True):
                         g["lr"] = lr * f
+                if stage.generator is not None:
+                    stage.generator.manual_seed(step_seed(seed, stage.index, epoch, step))
                 stage.optimizer.zero_grad(set_to_none=True)
                 loss, terms = stage.batch_loss(chunks[step])
                 loss.backward()

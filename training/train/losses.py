@@ -34,8 +34,9 @@ def loads_targets(batch: dict) -> torch.Tensor:
                       batch["alpha"][:, None], batch["alpha_dot"][:, None]], dim=1)
 
 
-def autoencoder_terms(nets: dict, batch: dict, kinematics: bool, window: int | None = None
-                      ) -> dict[str, torch.Tensor]:
+def autoencoder_terms(nets: dict, batch: dict, kinematics: bool, window: int | None = None, *,
+                      latent_noise: float = 0.0, input_noise: float = 0.0,
+                      generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
     """Every unweighted term on one batch (a dict of normalised tensors, first dim = time).
 
     ``window``: the batch is B windows of ``window`` consecutive snapshots each, stacked (the
@@ -43,16 +44,30 @@ def autoencoder_terms(nets: dict, batch: dict, kinematics: bool, window: int | N
     coefficients) and ``pod_residual`` (‖ω − μ − Vᵀq‖² per snapshot) instead of ``vorticity``
     is a POD model's: the encoder reads the coefficients and the vorticity term is computed in
     coefficient space, equal to the field's MSE because the basis is orthonormal
-    (:meth:`estimator_fmu.networks.PODDecoder.coefficient_mse`)."""
+    (:meth:`estimator_fmu.networks.PODDecoder.coefficient_mse`).
+
+    Regularisation (training only; 0 = off): ``input_noise`` adds N(0, σ²) to the encoder's input
+    (the normalised field or the normalised POD coefficients) and ``latent_noise`` to ξ before the
+    decoder and the heads, so they are fitted on a neighbourhood of the encoded path (where an
+    ensemble's members lie) rather than on the path alone; the observability and temporal terms
+    keep the clean ξ. The draws come from ``generator``."""
     kin = torch.stack([batch["alpha"], batch["alpha_dot"]], dim=1) if kinematics else None
+
+    def noisy(x: torch.Tensor, std: float) -> torch.Tensor:
+        if std <= 0:
+            return x
+        return x + std * torch.randn(x.shape, generator=generator, dtype=x.dtype).to(x.device)
+
     if "pod_q" in batch:
-        xi = nets["encoder"].from_coefficients(batch["pod_q"], kin)
-        vort = nets["decoder"].coefficient_mse(xi, batch["pod_q"], batch["pod_residual"])
+        xi = nets["encoder"].from_coefficients(noisy(batch["pod_q"], input_noise), kin)
+        xi_d = noisy(xi, latent_noise)
+        vort = nets["decoder"].coefficient_mse(xi_d, batch["pod_q"], batch["pod_residual"])
     else:
         omega = batch["vorticity"][:, None]
-        xi = nets["encoder"](omega, kin)
-        vort = mse(nets["decoder"](xi), omega)
-    loads_hat = nets["loads"](xi)
+        xi = nets["encoder"](noisy(omega, input_noise), kin)
+        xi_d = noisy(xi, latent_noise)
+        vort = mse(nets["decoder"](xi_d), omega)
+    loads_hat = nets["loads"](xi_d)
     target = loads_targets(batch)
     cp_hat = loads_hat[:, LOADS_OUTPUTS["cp"]]
     terms = {"vorticity": vort}

@@ -62,7 +62,12 @@ def autoencoder_stage(cfg: TrainConfig, nets: dict, data: Prepared, device) -> S
     always over whole cases. A POD model trains in coefficient space (:mod:`.pod`)."""
     mods = {k: nets[k] for k in ("encoder", "decoder", "loads", "f_inv")}
     params = [p for m in mods.values() for p in m.parameters()]
-    opt = torch.optim.Adam(params, lr=cfg.ae_lr)
+    if cfg.ae_weight_decay > 0:
+        opt = torch.optim.AdamW(params, lr=cfg.ae_lr, weight_decay=cfg.ae_weight_decay)
+    else:
+        opt = torch.optim.Adam(params, lr=cfg.ae_lr)
+    noise = {"latent_noise": cfg.ae_latent_noise, "input_noise": cfg.ae_input_noise}
+    gen = torch.Generator() if any(v > 0 for v in noise.values()) else None
     kin = bool(cfg.architecture["kinematics"])
     train = data.split["train"]
     w = cfg.ae_weights
@@ -75,11 +80,11 @@ def autoencoder_stage(cfg: TrainConfig, nets: dict, data: Prepared, device) -> S
     def batch_loss(idx: list):
         if W is not None:  # (case index, start) windows, stacked into one batch
             batch = _stack([cases[train[i]] for i, _ in idx], [(s, s + W) for _, s in idx])
-            terms = autoencoder_terms(mods, _to(batch, device), kin, window=W)
+            terms = autoencoder_terms(mods, _to(batch, device), kin, window=W, generator=gen, **noise)
             return weighted_sum(terms, w), {k: float(v.detach()) for k, v in terms.items()}
         total, terms_out = 0.0, {}
         for i in idx:
-            terms = autoencoder_terms(mods, _to(cases[train[i]], device), kin)
+            terms = autoencoder_terms(mods, _to(cases[train[i]], device), kin, generator=gen, **noise)
             total = total + weighted_sum(terms, w) / len(idx)
             for k, v in terms.items():
                 terms_out[k] = terms_out.get(k, 0.0) + float(v.detach()) / len(idx)
@@ -100,7 +105,8 @@ def autoencoder_stage(cfg: TrainConfig, nets: dict, data: Prepared, device) -> S
         plan = functools.partial(_plan, lengths=lengths, W=W, per_batch=cfg.ae_batch_windows)
     lr_factor = cosine_factor(cfg.ae_warmup, cfg.ae_lr_floor) if cfg.ae_schedule == "cosine" else None
     return Stage("autoencoder", 0, mods, opt, len(train), batch_loss, val_loss,
-                 cfg.ae_epochs, cfg.ae_patience, batch_size=1, plan=plan, lr_factor=lr_factor)
+                 cfg.ae_epochs, cfg.ae_patience, batch_size=1, plan=plan, lr_factor=lr_factor,
+                 generator=gen)
 
 
 def _plan(rng, *, lengths, W, per_batch):

@@ -28,9 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
+from latentgust_contract.card import SHIPPED_MODEL
+
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "fixtures" / "model-tiny"
-SHIPPED = ROOT / "models" / "latentgust-cpu-v2"
+SHIPPED = ROOT / SHIPPED_MODEL
 
 
 def _fmus(folder: Path) -> dict[str, Path]:

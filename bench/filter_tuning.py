@@ -18,9 +18,10 @@ import numpy as np
 
 from estimator_fmu.artifact import load_model
 from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
+from latentgust_contract.card import SHIPPED_MODEL
 from training.dataset import load_dataset
 
-MODEL, DATA = "models/latentgust-cpu-v2", "data/paper"
+MODEL, DATA = SHIPPED_MODEL, "data/paper"
 GRID = list(itertools.product([True, False], [1, 10, 100, 1000], [1.0, 1.05]))
 
 

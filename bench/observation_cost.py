@@ -30,8 +30,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from latentgust_contract.card import SHIPPED_MODEL
+
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = {"cpu": ROOT / "models" / "latentgust-cpu-v2"}
+SHIPPED = {"cpu": ROOT / SHIPPED_MODEL}
 SLICES = {1: (-0.3,), 3: (-0.3, 0.5, 1.1)}
 M = 200
 

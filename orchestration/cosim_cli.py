@@ -11,9 +11,10 @@ import math
 import sys
 from pathlib import Path
 
+from latentgust_contract.card import SHIPPED_MODEL
 from latentgust_contract.case import add_flags, flag_values
 
-DEFAULT_MODEL = Path("models/latentgust-cpu-v2")
+DEFAULT_MODEL = Path(SHIPPED_MODEL)
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -58,7 +59,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     if not (args.model / "card.json").is_file():
         print(f"latentgust cosim: error: no trained model at {args.model} (expected card.json and "
               "weights.safetensors there). Train it first (make data; make train: the CPU model goes to "
-              "models/latentgust-cpu-v2/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
+              f"{SHIPPED_MODEL}/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
         return 2
     est_id = "LatentGustEstimatorC" if args.estimator == "native" else "LatentGustEstimator"
     fmus = {n: args.fmus / f"{n}.fmu" for n in ("LatentGustSolver", est_id)}

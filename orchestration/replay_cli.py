@@ -15,12 +15,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from latentgust_contract.card import SHIPPED_MODEL
 from latentgust_contract.case import add_flags, flag_values
 
 #: the estimator flags of the signal table this command takes
 FLAGS = ("--noise-variance", "--ensemble", "--seed", "--field-every")
 
-DEFAULT_MODEL = Path("models/latentgust-cpu-v2")
+DEFAULT_MODEL = Path(SHIPPED_MODEL)
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from latentgust_contract import fmu as base
-from latentgust_contract.card import Card, CardSummary
+from latentgust_contract.card import SHIPPED_MODEL, Card, CardSummary
 from latentgust_contract.case import CaseError, CosimCase, add_flags, flag_values
 from latentgust_contract.errors import ContractError
 from latentgust_contract.geometry import naca0012_outline, nearest_column
@@ -22,7 +22,7 @@ from latentgust_contract.settings import EstimatorSettings
 from latentgust_contract.signals import ESTIMATOR, ESTIMATOR_BY_NAME, SOLVER, Range, Signal
 
 ROOT = Path(__file__).resolve().parents[1]
-CARDS = [ROOT / "tests" / "fixtures" / "model-tiny" / "card.json", ROOT / "models" / "latentgust-cpu-v2" / "card.json"]
+CARDS = [ROOT / "tests" / "fixtures" / "model-tiny" / "card.json", ROOT / SHIPPED_MODEL / "card.json"]
 
 
 def _card(path: Path) -> dict:

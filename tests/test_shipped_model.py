@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from estimator_fmu.artifact import load_model
+from latentgust_contract.card import SHIPPED_MODEL
 from solver_fmu.cases import FIG5
 from solver_fmu.config import SolverConfig
 from solver_fmu.solver import Solver
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "latentgust-cpu-v2"
+SHIPPED = Path(__file__).resolve().parents[1] / SHIPPED_MODEL
 
 
 @pytest.fixture(scope="module")
@@ -43,3 +44,11 @@ def test_shipped_model_card_states_its_split_and_metrics(model):
     assert all(ids) and not (ids[0] & ids[1] or ids[0] & ids[2] or ids[1] & ids[2])
     test = model.card["metrics"]["test"]
     assert set(test["cases"]) == ids[2] and np.isfinite(test["epsilon_mean"])
+
+
+def test_the_makefile_runs_the_shipped_model_of_the_contract():
+    """`make run` and every CLI default name one model: the Makefile's MODEL is the contract's."""
+    import re
+
+    make = (Path(__file__).resolve().parents[1] / "Makefile").read_text()
+    assert re.search(r"^MODEL\s*\?=\s*(\S+)$", make, re.M).group(1) == SHIPPED_MODEL

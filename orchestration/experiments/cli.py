@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from latentgust_contract.card import SHIPPED_MODEL
 from latentgust_contract.case import add_flags
 
 ORDER = ("decomposition", "pressure", "noise", "slices", "shadow", "metrics")
@@ -35,7 +36,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("which", nargs="?", default="all", choices=("all", *ORDER), help="experiment to run (default all)")
     p.add_argument("--out", type=Path, default=Path("results/experiments"),
                    help="output folder (default results/experiments)")
-    p.add_argument("--model", type=Path, default=Path("models/latentgust-cpu-v2"), help="model artifact folder")
+    p.add_argument("--model", type=Path, default=Path(SHIPPED_MODEL), help="model artifact folder")
     p.add_argument("--fixed-model", type=Path, default=Path("models/latentgust-fixed-alpha-v1"),
                    help="fixed-α model artifact folder (the shadow experiment)")
     p.add_argument("--fmus", type=Path, default=Path("build"), help="folder with the built FMUs (make fmus)")

@@ -16,6 +16,7 @@ import json
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
+from latentgust_contract.card import SHIPPED_MODEL
 from latentgust_contract.signals import default
 from solver_fmu.files import atomic_path, write_json_atomic
 
@@ -41,7 +42,7 @@ class Settings:
     (6 convective times, the paper's 250 cycles); ``start``/``substeps`` go to the solver
     (``rest`` and a fixed substep count make small test runs cheap)."""
 
-    model: Path = Path("models/latentgust-cpu-v2")
+    model: Path = Path(SHIPPED_MODEL)
     fmus: Path = Path("build")
     data: Path | None = None
     fixed_model: Path = Path("models/latentgust-fixed-alpha-v1")

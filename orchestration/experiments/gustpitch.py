@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from latentgust_contract.card import SHIPPED_MODEL
+
 from ..scores import gust_window
 
 
@@ -83,7 +85,7 @@ def main(argv=None) -> int:
     from .libeval import readings
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", type=Path, default=Path("models/latentgust-cpu-v2"))
+    p.add_argument("--model", type=Path, default=Path(SHIPPED_MODEL))
     p.add_argument("--data", type=Path, default=None)
     p.add_argument("--split", choices=("validation", "test"), default="validation")
     p.add_argument("--max-cases", type=int, default=None)

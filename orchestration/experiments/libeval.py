@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from latentgust_contract.card import SHIPPED_MODEL
+
 from ..scores import add, finish, gust_window, sums
 
 QUANTITIES = ("C_L", "C_D", "alpha", "alpha_dot")
@@ -135,7 +137,7 @@ def table(summary: dict) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", type=Path, default=Path("models/latentgust-cpu-v2"))
+    p.add_argument("--model", type=Path, default=Path(SHIPPED_MODEL))
     p.add_argument("--data", type=Path, default=None)
     p.add_argument("--split", choices=("validation", "test"), default="validation")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])

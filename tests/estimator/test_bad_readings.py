@@ -17,8 +17,9 @@ import pytest
 
 from estimator_fmu.errors import NonFiniteEnsembleError
 from estimator_fmu.fmu.session import COLLAPSED, OK, EstimatorSettings, OnlineEstimator
+from latentgust_contract.card import SHIPPED_MODEL
 
-MODEL = Path(__file__).resolve().parents[2] / "models" / "latentgust-cpu-v2"
+MODEL = Path(__file__).resolve().parents[2] / SHIPPED_MODEL
 K, M, AT, SENSOR = 60, 60, 20, 5
 
 

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from latentgust_contract.card import SHIPPED_MODEL
 from orchestration.fmi import FMU
 from orchestration.master import CP
 
-MODEL = Path(__file__).resolve().parents[2] / "models" / "latentgust-cpu-v2"
+MODEL = Path(__file__).resolve().parents[2] / SHIPPED_MODEL
 M, CYCLES, AT, SENSOR = 40, 30, 10, 3
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from latentgust_contract.card import SHIPPED_MODEL
 from solver_fmu.config import (
     CONFIG_VERSION,
     DEFAULT_WAKE,
@@ -22,7 +23,7 @@ from solver_fmu.solver import Solver
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "tests" / "fixtures"
-CARDS = {"tiny": FIXTURES / "model-tiny" / "card.json", "v2": ROOT / "models" / "latentgust-cpu-v2" / "card.json"}
+CARDS = {"tiny": FIXTURES / "model-tiny" / "card.json", "shipped": ROOT / SHIPPED_MODEL / "card.json"}
 
 
 def test_the_default_config_stores_on_the_paper_grid_like_the_cli_and_the_cases():
@@ -93,7 +94,7 @@ def test_the_cards_datasets_keep_their_plan_and_grid(card):
     cfg = plan.jobs[0].config
     assert (cfg.reynolds, list(cfg.domain), list(cfg.crop)) == (g["reynolds"], g["domain"], g["crop"])
     assert cfg.wake == (None if g["wake"] is None else WakeConfig(**g["wake"]))
-    if card == "v2":
+    if card == "shipped":
         assert cfg.wake == DEFAULT_WAKE
     # a precursor's cache key does not move with the dict's format
     pre = precursor_config(cfg)

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import torch
 
-from estimator_fmu import EnKF, Observation, Perturbations, Variant
+from estimator_fmu import EnKF, Observation, Perturbations, Variant, fastpath
 from estimator_fmu.examples import untrained_model
 from estimator_fmu.fastpath import latent_dynamics, pressure_observation
 
@@ -101,6 +101,16 @@ def _run() -> dict:
             return enkf.analysis(Ef, yy, obs, rng, 1)[0]
 
         cycle[name] = _median_ms(one_cycle, 400)
+        cycle[name.replace("_ms", "_backend")] = dyn.f.g.backend  # the one auto picked on this machine
+    # the float64 cycle with each matrix-product backend fixed (the auto pick's evidence)
+    for backend in fastpath.BACKENDS:
+        dyn = latent_dynamics(model, Q=q, dtype=np.float64, M_max=M, backend=backend)
+        obs = pressure_observation(model, variance=r, dtype=np.float64, M_max=M, backend=backend)
+        enkf = EnKF(variant=Variant.SENKF, dtype=np.float64)
+        E, yy = E0.astype(np.float64), y.astype(np.float64)
+        cycle[f"fast_float64_{backend}_ms"] = _median_ms(
+            lambda enkf=enkf, dyn=dyn, obs=obs, E=E, yy=yy: enkf.analysis(enkf.forecast(E, 0.0, dyn, rng, 1), yy,
+                                                                       obs, rng, 1)[0], 200)
     gen = torch.Generator().manual_seed(0)
     Et, yt = torch.from_numpy(E0), torch.from_numpy(y)
     cycle["torch_baseline_ms"] = _median_ms(

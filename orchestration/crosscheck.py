@@ -10,8 +10,12 @@ as a cross-check importer would.
 * ``LatentGustEstimator`` (only when it bundles a model: the layout cannot set ``model_path``): the
   card's mean Cp plus a small sine as the readings; the reference is fmpy's run at build time (a
   regression reference: the estimator's library equivalence is tested elsewhere).
-* ``LatentGustSolver``: none — its defaults (paper grid, steady start) compute a 20-unit precursor
-  first, minutes of work that ``make fmus`` should not do.
+* ``LatentGustSolver``: its defaults (the paper grid, the Fig. 5 ramp and gust, a steady start)
+  over 10 communication steps (``StopTime`` 0.24, before the gust); the steady start comes from the
+  precursor state the package ships (``solver_fmu/resources/precursor/``, the same case's), so
+  neither the build nor a host marches the 20-unit precursor. The reference is the library's run
+  (``solver_fmu.Solver``), not the FMU's. No folder (a warning) when that state is neither shipped
+  nor cached for this solver: ``make precursor`` rewrites it.
 
 Usage: ``python -m orchestration.fmubuild`` writes ``<out>/cross-check/`` after the FMUs.
 """
@@ -22,6 +26,7 @@ import contextlib
 import io
 import json
 import shutil
+import sys
 import zipfile
 from pathlib import Path
 
@@ -30,6 +35,8 @@ import numpy as np
 TOOL, VERSION = "LatentGust", "0.1.0"
 N = 11
 STEP, STOP = 0.024, 1.2  # 50 communication steps
+SOLVER_STOP = 0.24  # 10 steps of the paper grid (≈ 1 s after a 3 s set-up)
+SOLVER_OUTPUTS = ("C_L", "C_D", "alpha", "alpha_dot", *(f"Cp[{i}]" for i in range(1, N + 1)))
 
 
 def folder(root: Path, model: str) -> Path:
@@ -56,20 +63,21 @@ def read_opt(path: Path) -> dict[str, float]:
     return {k: float(v) for k, v in (line.split(",") for line in Path(path).read_text().split() if line)}
 
 
-def _write(root: Path, fmu: Path, model: str, inputs: dict | None, t_in, ref: dict, readme: str) -> Path:
+def _write(root: Path, fmu: Path, model: str, inputs: dict | None, t_in, ref: dict, readme: str,
+           step: float = STEP, stop: float = STOP) -> Path:
     d = folder(root, model)
     d.mkdir(parents=True, exist_ok=True)
     shutil.copy(fmu, d / f"{model}.fmu")
     if inputs is not None:
         write_csv(d / f"{model}_in.csv", t_in, inputs)
     write_csv(d / f"{model}_ref.csv", ref.pop("time"), ref)
-    (d / f"{model}_ref.opt").write_text(f"StepSize,{STEP!r}\nStartTime,0.0\nStopTime,{STOP!r}\nRelTol,1e-12\n")
+    (d / f"{model}_ref.opt").write_text(f"StepSize,{step!r}\nStartTime,0.0\nStopTime,{stop!r}\nRelTol,1e-12\n")
     (d / "ReadMe.txt").write_text(readme)
     return d
 
 
-def _grid() -> np.ndarray:
-    return np.arange(int(round(STOP / STEP)) + 1) * STEP
+def _grid(step: float = STEP, stop: float = STOP) -> np.ndarray:
+    return np.arange(int(round(stop / step)) + 1) * step
 
 
 def sensor_case(root: Path, fmu: Path) -> Path:
@@ -89,6 +97,41 @@ def sensor_case(root: Path, fmu: Path) -> Path:
               "NumPy transcription of the draw (orchestration/sensor_fmu/reference.py), not from the binary.\n")
     return _write(root, fmu, "LatentGustSensor", {f"Cp_true[{i}]": truth[:, i - 1] for i in range(1, N + 1)}, t,
                   {"time": t, **{f"Cp[{i}]": out[:, i - 1] for i in range(1, N + 1)}}, readme)
+
+
+def solver_case(root: Path, fmu: Path) -> Path | None:
+    """The solver's folder, or None (a warning) when its default case would march its precursor."""
+    from solver_fmu.fmu.latentgust_solver import LatentGustSolver
+    from solver_fmu.run import precursor_ready, start_state
+    from solver_fmu.solver import Solver
+
+    slave = LatentGustSolver(instance_name="cross-check")  # the FMU's start values
+    solver = Solver(slave.config())
+    if not precursor_ready(solver):
+        print("cross-check: no LatentGustSolver folder: the steady precursor of its default case is neither "
+              "shipped nor cached (make precursor writes it)", file=sys.stderr)
+        return None
+    start_state(solver)
+    step = float(slave.p["communication_step"])
+    t = _grid(step, SOLVER_STOP)
+    rows = []
+    for k in range(len(t)):
+        if k:
+            solver.advance(t[k])
+        d = solver.diagnostics()
+        rows.append([d.cl, d.cd, d.alpha, d.alpha_dot, *d.cp])
+    rows = np.asarray(rows, float)
+    p = slave.p
+    readme = ("LatentGustSolver: 2D incompressible flow about the pitching NACA 0012 with a Gaussian gust "
+              f"(solver_fmu). Default parameters: the paper's grid (dx {p['dx']:g}), the ramp (K {p['K']:g} from "
+              f"t = {p['t_ramp']:g}) and the gust (t0 = {p['gust_t0']:g}) of Fig. 5, a steady start from the "
+              "precursor state shipped in resources/solver_fmu/resources/precursor/ (no precursor is marched). "
+              f"{len(t) - 1} communication steps, before the ramp and the gust: the steady flow at alpha = "
+              f"{p['alpha0']:g}. The input alpha_in is ignored by the default motion ({p['motion']}); _in.csv "
+              "holds it at 0. Reference: the library's run (solver_fmu.Solver) of the same configuration at "
+              "build time, not the FMU's.\n")
+    return _write(root, fmu, "LatentGustSolver", {"alpha_in": np.zeros(len(t))}, t,
+                  {"time": t, **{n: rows[:, i] for i, n in enumerate(SOLVER_OUTPUTS)}}, readme, step, SOLVER_STOP)
 
 
 def estimator_case(root: Path, fmu: Path) -> Path | None:
@@ -122,10 +165,12 @@ def estimator_case(root: Path, fmu: Path) -> Path | None:
 
 
 def build_cross_check(root: Path, fmus: dict[str, Path]) -> list[Path]:
-    """Write the folders under ``root`` for the FMUs in ``fmus`` ({'sensor': …, 'estimator': …})."""
+    """Write the folders under ``root`` for the FMUs in ``fmus`` ({'sensor': …, 'solver': …, 'estimator': …})."""
     out = []
     if "sensor" in fmus:
         out.append(sensor_case(root, fmus["sensor"]))
+    if "solver" in fmus and (d := solver_case(root, fmus["solver"])) is not None:
+        out.append(d)
     if "estimator" in fmus and (d := estimator_case(root, fmus["estimator"])) is not None:
         out.append(d)
     return out

@@ -98,6 +98,22 @@ def steady_state(cfg: SolverConfig, progress: bool = False, cache: Path | None =
     return state if wake else state[:2]
 
 
+def precursor_ready(solver: Solver, cache: Path | None = None) -> bool:
+    """Whether :func:`start_state` finds the steady precursor of ``solver`` and its relaxation at
+    the solver's first Δt in the cache or among the shipped states, so that it marches nothing
+    (always true for a start from rest)."""
+    cfg = solver.config
+    if cfg.start != "steady":
+        return True
+    folder = Path(cache) if cache is not None else cache_dir() / "precursor"
+    pre = precursor_config(cfg)
+    for c in (pre, pre.replace(dt=solver.first_time_step(), t_final=RELAX_TIME)):
+        name = f"steady_{_precursor_key(c)}.npz"
+        if not (folder / name).exists() and load_shipped(name, c) is None:
+            return False
+    return True
+
+
 def _march(solver: Solver, t_final: float, progress: bool, label: str, on_store: Callable | None = None,
            store_every: int = 1, max_store: int | None = None) -> None:
     """March to ``t_final`` on the solver's storage grid, calling ``on_store`` at t = 0 and after

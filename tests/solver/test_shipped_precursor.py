@@ -10,6 +10,7 @@ import pytest
 import solver_fmu.run as run
 import solver_fmu.shipped as shipped
 from solver_fmu.config import MotionConfig, SolverConfig
+from solver_fmu.solver import Solver
 
 TINY = SolverConfig(dx=0.04, domain=(-1.0, 2.0, -0.8, 0.8), crop=(-0.6, 1.8, -0.6, 0.6), dt=0.01,
                     motion=MotionConfig(kind="ramp", K=1.0, t_ramp=0.05), precursor_time=0.1, wake=None)
@@ -77,3 +78,12 @@ def test_another_case_does_not_find_a_shipped_state(computed, tmp_path, monkeypa
     monkeypatch.setattr(shipped, "SHIPPED", folder)
     run.steady_state(TINY.replace(reynolds=150.0), cache=tmp_path)
     assert len(marches) == 1
+
+
+def test_precursor_ready_says_whether_the_start_marches(tmp_path, monkeypatch):
+    monkeypatch.setattr(shipped, "SHIPPED", tmp_path / "none")
+    solver = Solver(TINY)
+    assert not run.precursor_ready(solver, cache=tmp_path)
+    run.steady_state(TINY, cache=tmp_path, dt=solver.first_time_step())
+    assert run.precursor_ready(solver, cache=tmp_path)
+    assert run.precursor_ready(Solver(TINY.replace(start="rest")), cache=tmp_path / "empty")

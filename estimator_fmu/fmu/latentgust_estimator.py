@@ -107,8 +107,11 @@ class LatentGustEstimator(ContractSlave):
         dt = self.values["model_dt"]
         m = round(step_size / dt)  # a doStep of m·model_dt is m cycles, the inputs assimilated in the last
         if m < 1 or abs(step_size - m * dt) > 1e-9 * step_size:
+            hint = (" (the DefaultExperiment's stepSize is the Δt of the model bundled at build time, or of the "
+                    "shipped models without one, not of the model_path model)" if self.p["model_path"] else "")
             raise Refused(f"communication step {step_size!r} differs from the model's forecast step "
-                          f"model_dt = {dt!r} times a whole number (one filter cycle per model_dt)")
+                          f"model_dt = {dt!r} times a whole number (one filter cycle per model_dt): set the host's "
+                          f"communication step to model_dt = {dt!r} or a whole multiple of it{hint}")
         if abs(current_time - self._t) > 1e-9 * max(1.0, abs(self._t)):
             raise Refused(f"fmi2DoStep at t = {current_time!r}, but the estimator is at t = {self._t!r}")
         cp = self.values["Cp"]

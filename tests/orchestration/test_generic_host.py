@@ -96,3 +96,53 @@ def test_the_solver_under_fmpy_simulate_defaults_from_rest(fmus, grid_params, st
     step = 0.024 if stop == 0.5 else 0.048
     assert res["time"][-1] == pytest.approx(step * math.floor(stop / step + 1e-9), rel=1e-9)
     assert np.isfinite(res["C_L"]).all()
+
+
+#: the fixed-α model's Δt (models/latentgust-fixed-alpha-*: 0.02), another than the shipped models' 0.024
+OTHER_DT = 0.02
+
+
+@pytest.fixture(scope="module")
+def other_dt_model(model_path, tmp_path_factory) -> Path:
+    """The fixture model with its forecast step set to 0.02 (the weights do not know Δt)."""
+    import shutil
+
+    d = Path(shutil.copytree(model_path, tmp_path_factory.mktemp("dt002") / "model-dt002"))
+    card = json.loads((d / "card.json").read_text())
+    card["forecast"]["dt"] = OTHER_DT
+    (d / "card.json").write_text(json.dumps(card))
+    return d
+
+
+@pytest.mark.parametrize("which", ["estimator", "bundled"])
+def test_an_estimator_pointed_at_a_model_with_another_dt_takes_that_step_only(fmus, bundled_estimator,
+                                                                             other_dt_model, which):
+    """Its DefaultExperiment says 0.024 (the shipped models' Δt, or the bundled model's): a host that
+    keeps it gets a named error saying which step to set; the model's 0.02 and its multiples run."""
+    fmu = bundled_estimator if which == "bundled" else fmus["estimator"]
+    declared = float(read_model_description(str(fmu)).defaultExperiment.stepSize)
+    assert declared == pytest.approx(0.024, rel=1e-12)
+    with FMU(fmu, "e") as e:
+        e.initialize({"model_path": str(other_dt_model), "ensemble_size": 20})
+        assert e.real(["model_dt"]) == [OTHER_DT]
+        with pytest.raises(FMUCallError) as info:
+            e.do_step(0.0, declared)
+        text = " ".join(info.value.messages)
+        assert f"communication step {declared!r} differs from the model's forecast step model_dt = 0.02" in text
+        assert "set the host's communication step to model_dt = 0.02" in text, text
+        assert "DefaultExperiment" in text, text
+        e.do_step(0.0, OTHER_DT)  # the refusal left the instance usable
+        e.do_step(OTHER_DT, 2 * OTHER_DT)
+        assert e.integer(["cycle"]) == [3]
+
+
+def test_an_estimator_bundling_a_model_with_another_dt_declares_it(other_dt_model, tmp_path):
+    """Built with the 0.02 model inside: its DefaultExperiment step is 0.02 and fmpy simulate with the
+    defaults runs on it (stop 0.5: 25 cycles)."""
+    from orchestration.fmubuild.build import ESTIMATOR, build_fmu
+
+    fmu = build_fmu(ESTIMATOR, tmp_path, other_dt_model)
+    assert float(read_model_description(str(fmu)).defaultExperiment.stepSize) == OTHER_DT
+    res = _simulate(fmu, 0.5, start_values={"ensemble_size": 20}, output=["cycle", "C_L_mean"])
+    assert res["time"][-1] == pytest.approx(0.5, rel=1e-9) and res["cycle"][-1] == 25
+    assert np.isfinite(res["C_L_mean"]).all()

@@ -7,7 +7,8 @@
   summary that crosses FMI (:class:`~.card.CardSummary`, with the crop nodes, sensors, body outline);
 * :mod:`.settings` — :class:`~.settings.EstimatorSettings`; :mod:`.case` — the case spec
   :class:`~.case.CosimCase` and the flags; :mod:`.geometry` — the slice-column rule and the
-  solver's default body; :mod:`.fmu` — the FMU base (state table, guard, registration).
+  solver's default body; :mod:`.fmu` — the FMU base (state table, guard, registration);
+  :mod:`.files` — the files an FMU writes for its host (checked before any work, written atomically).
 
 Standard library only (but :mod:`.fmu`, which imports pythonfmu); imports nothing of the project;
 staged into each FMU by ``orchestration/fmubuild/build.py``.

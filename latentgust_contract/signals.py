@@ -180,8 +180,8 @@ SOLVER: tuple[Signal, ...] = (
     _p("substeps", "Integer", "1", "solver steps per communication step (0: adaptive, Δt = h/k chosen per step by "
        "solver_fmu.timestep)", 0, range=Range(0, 100000)),
     _p("cfl", "Real", "1", "CFL number of the automatic substep choice", 1.0, range=POSITIVE),
-    _p("crop_file", "String", "1", "file the vorticity crop is written to (.npy float32 (ny, nx), atomic replace); "
-       "empty: not written", ""),
+    _p("crop_file", "String", "1", "file the vorticity crop is written to (.npy float32 (ny, nx), atomic replace), "
+       "in an existing, writable folder (checked at initialisation); empty: not written", ""),
     _p("crop_every", "Integer", "1", "write the crop every N communication steps (and after initialisation)", 1,
        range=Range(1, None)),
     _p("slices_enabled", "Boolean", "1", f"output the vorticity on the vertical slices slice_x[1..{N_SLICES}] "
@@ -256,10 +256,10 @@ ESTIMATOR: tuple[Signal, ...] = (
     _p("initial_latent", "String", "1", "initial latent mean as a JSON list of latent_dim numbers; empty: the card's "
        "encoded steady undisturbed state", ""),
     _p("vorticity_file", "String", "1", "file the decoded mean vorticity (.npy float32 (ny, nx), physical) is written "
-       "to, atomically; empty: not written", ""),
+       "to, atomically, in an existing, writable folder (checked at initialisation); empty: not written", ""),
     _p("vorticity_std_file", "String", "1", "file the ensemble standard deviation of the decoded vorticity (.npy "
-       "float32 (ny, nx), physical; M decoder evaluations) is written to with the mean, atomically; empty: not "
-       "written", ""),
+       "float32 (ny, nx), physical; M decoder evaluations) is written to with the mean, atomically, in an "
+       "existing, writable folder (checked at initialisation); empty: not written", ""),
     _p("vorticity_every", "Integer", "1", "write the decoded vorticity every N cycles", 1, range=Range(1, None),
        case="field_every", flag="--field-every"),
     _p("slices", "String", "1", f"vertical vorticity slices assimilated besides the pressure: 'none' (or empty), or a "

@@ -17,13 +17,13 @@ call returns fmi2Error.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from latentgust_contract.card import CardSummary
+from latentgust_contract.files import check_output_file, write_atomic
 from latentgust_contract.fmu import ContractSlave, Refused
 from latentgust_contract.signals import ESTIMATOR, ESTIMATOR_BY_NAME, N_LATENT_MAX, N_SENSORS, N_SLICE_ROWS, N_SLICES
 
@@ -86,6 +86,8 @@ class LatentGustEstimator(ContractSlave):
             raise ConfigError("model_path", "", "a model folder: this FMU was built without a bundled model "
                               "(resources/model), so set model_path")
         ESTIMATOR_BY_NAME["vorticity_every"].check(p["vorticity_every"])
+        for key in ("vorticity_file", "vorticity_std_file"):  # before the model loads
+            check_output_file(key, p[key])
         settings = self.settings()
         model = load_model(folder)
         if model.n > N_LATENT_MAX:
@@ -158,12 +160,9 @@ class LatentGustEstimator(ContractSlave):
     def _write_vorticity(self) -> None:
         for key, field in (("vorticity_file", self._est.vorticity_mean),
                            ("vorticity_std_file", self._est.vorticity_std)):
-            path = self.p[key]
-            if not path:
-                continue
-            tmp = f"{path}.{os.getpid()}.{id(self)}.tmp.npy"
-            np.save(tmp, field())
-            os.replace(tmp, path)
+            if self.p[key]:
+                values = field()
+                write_atomic(key, self.p[key], lambda f, values=values: np.save(f, values))
 
 
 def _parse_slices(text: str) -> tuple[float, ...]:

@@ -6,7 +6,8 @@ at fmi2ExitInitializationMode; a :class:`ConfigError` becomes fmi2Error with its
 diagnostics → outputs. The solver steps on the ladder Δt = communication_step / k (k chosen per
 communication step by the solver's adaptive rule, or fixed by ``substeps``), so that every
 communication point is a solver step. The vorticity crop goes out through the file named by
-the ``crop_file`` parameter (a ``.npy`` float32 array (ny, nx), written atomically), so a master
+the ``crop_file`` parameter (a ``.npy`` float32 array (ny, nx), written atomically; checked before
+the start state: ``latentgust_contract.files``), so a master
 gets the field through FMI without importing this package. With ``slices_enabled`` the FMU also
 outputs the vorticity on the paper's vertical slices (``solver_fmu.cases.SLICE_X``) as the scalars
 ``omega_slice[j,i]`` (slice j, crop row i); disabled, those outputs exist and are NaN.
@@ -23,6 +24,7 @@ import json
 import numpy as np
 
 from latentgust_contract.errors import ContractError
+from latentgust_contract.files import check_output_file, write_atomic
 from latentgust_contract.fmu import ContractSlave, Refused
 from latentgust_contract.geometry import nearest_column
 from latentgust_contract.signals import N_SENSORS, N_SLICE_ROWS, N_SLICES, SOLVER
@@ -84,7 +86,9 @@ class LatentGustSolver(ContractSlave):
         from solver_fmu.run import start_state
         from solver_fmu.solver import Solver
 
-        solver = start_state(Solver(self.config()))
+        config = self.config()
+        check_output_file("crop_file", self.p["crop_file"])  # before the start state (a precursor: minutes)
+        solver = start_state(Solver(config))
         self._solver = solver
         wake = solver.config.wake
         self.values.update(dt_solver=solver.dt, crop_nx=len(solver.crop_x), crop_ny=len(solver.crop_y),
@@ -142,10 +146,6 @@ class LatentGustSolver(ContractSlave):
             self.values["omega_slice"][:, :ny] = np.asarray(d.vorticity, float)[:, self._slice_cols].T
 
     def _write_crop(self) -> None:
-        path = self.p["crop_file"]
-        if not path:
-            return
-        from solver_fmu.files import atomic_path
-
-        with atomic_path(path) as tmp:
-            np.save(tmp, np.asarray(self._crop, np.float32))
+        if self.p["crop_file"]:
+            crop = np.asarray(self._crop, np.float32)
+            write_atomic("crop_file", self.p["crop_file"], lambda f: np.save(f, crop))

@@ -4,6 +4,7 @@ independent instances."""
 
 import json
 import math
+import os
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -169,3 +170,69 @@ def test_shim_carries_the_exit_guard(fmus, which, tmp_path):
         (tmp_path / "shim.so").write_bytes(z.read(f"binaries/linux64/{ident}.so"))
     symbols = subprocess.run(["nm", str(tmp_path / "shim.so")], capture_output=True, text=True).stdout
     assert "forget_pystate" in symbols
+
+
+def _bad_output(tmp_path: Path, case: str) -> Path:
+    """An output file that cannot be written: in a folder that does not exist, under a file, or a folder."""
+    if case == "missing folder":
+        return tmp_path / "no-such-folder" / "field.npy"
+    if case == "under a file":
+        (tmp_path / "a-file").write_text("x")
+        return tmp_path / "a-file" / "field.npy"
+    (tmp_path / "a-folder.npy").mkdir()
+    return tmp_path / "a-folder.npy"
+
+
+@pytest.mark.parametrize("case", ["missing folder", "under a file", "a folder"])
+@pytest.mark.parametrize("which,name", [("solver", "crop_file"), ("estimator", "vorticity_file"),
+                                        ("estimator", "vorticity_std_file")])
+def test_an_unwritable_output_file_is_one_named_error_before_any_work(fmus, grid_params, model_path, tmp_path,
+                                                                    which, name, case):
+    """fmi2ExitInitializationMode fails with one line naming the parameter and its value, before the
+    solver's start state or the estimator's model load; no traceback, nothing written."""
+    path = _bad_output(tmp_path, case)
+    before = sorted(tmp_path.rglob("*"))
+    par = grid_params if which == "solver" else {"model_path": str(model_path), "ensemble_size": 20}
+    if which == "estimator" and name == "vorticity_std_file":
+        par = {**par, "vorticity_file": str(tmp_path / "mean.npy")}  # the mean beside is fine
+    with FMU(fmus[which], "u") as u:
+        err = _fails(u.initialize, {**par, name: str(path)}, match=f"{name}: got {str(path)!r}, expected ")
+    text = "\n".join(err.messages)
+    assert "Traceback" not in text and "tmp" not in text.replace(str(tmp_path), ""), text
+    assert sorted(tmp_path.rglob("*")) == before  # nothing written, no folder made
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
+@pytest.mark.parametrize("which,name", [("solver", "crop_file"), ("estimator", "vorticity_file")])
+def test_an_output_file_in_a_read_only_folder_is_one_named_error(fmus, grid_params, model_path, tmp_path,
+                                                                which, name):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    par = grid_params if which == "solver" else {"model_path": str(model_path), "ensemble_size": 20}
+    try:
+        with FMU(fmus[which], "u") as u:
+            _fails(u.initialize, {**par, name: str(folder / "f.npy")}, match="is not writable")
+    finally:
+        folder.chmod(0o755)
+    assert list(folder.iterdir()) == []
+
+
+@pytest.mark.parametrize("which,name", [("solver", "crop_file"), ("estimator", "vorticity_file")])
+def test_an_output_folder_removed_mid_run_is_one_named_error_and_no_leftover(fmus, grid_params, model_path,
+                                                                            tmp_path, which, name):
+    """Written at initialisation, then the folder goes: the next write fails with the parameter's
+    name (no traceback naming a temporary file); a name without ``.npy`` is written as named."""
+    import shutil
+
+    folder = tmp_path / "out"
+    folder.mkdir()
+    path = folder / "field"  # no suffix: np.save must not append one
+    par = grid_params if which == "solver" else {"model_path": str(model_path), "ensemble_size": 20}
+    with FMU(fmus[which], "u") as u:
+        u.initialize({**par, name: str(path)})
+        assert [p.name for p in folder.iterdir()] == ["field"] and np.load(path).dtype == np.float32
+        shutil.rmtree(folder)
+        err = _fails(u.do_step, 0.0, H, match=f"{name}: got {str(path)!r}, expected a file in an existing, "
+                     "writable folder (empty: not written): writing it failed (No such file or directory)")
+    assert "Traceback" not in "\n".join(err.messages)

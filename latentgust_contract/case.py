@@ -186,6 +186,17 @@ def add_flags(parser, *selected: str) -> None:
                                 metavar=s.flag.lstrip("-").upper().replace("-", "_"))
 
 
+def in_flags(err: Exception, fields_set: set[str] | dict) -> str:
+    """``err``'s message with a :class:`CaseError`'s field named by the flag that set it, when the
+    command's flags set that field (``fields_set``): ``--seed: got -1, …`` for ``filter_seed``,
+    ``--t-final`` for ``t_final`` (messages in the user's words)."""
+    text, name = str(err), getattr(err, "argument", None)
+    if not isinstance(err, CaseError) or name not in fields_set or not text.startswith(f"{name}:"):
+        return text
+    flag = next((s.flag for s in ESTIMATOR if s.case == name and s.flag), "--" + name.replace("_", "-"))
+    return flag + text[len(name):]
+
+
 def flag_values(args, *selected: str) -> dict:
     """The :class:`CosimCase` fields the flags of :func:`add_flags` set."""
     return {s.case: getattr(args, s.case) for s in _flag_rows(selected)}

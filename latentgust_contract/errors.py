@@ -12,10 +12,18 @@ class ContractError(ValueError):
 
 
 def plain(value: object) -> object:
-    """A value as the user wrote it: a NumPy scalar as the Python number it holds (no
-    ``np.float64(…)`` in a message)."""
-    if getattr(value, "ndim", None) == 0 and hasattr(value, "item"):
+    """A value as the user wrote it: a NumPy scalar as the Python number it holds, an array as
+    nested lists, a list or tuple with its items made plain (no ``np.float64(…)`` or ``array(…)``
+    in a message)."""
+    ndim = getattr(value, "ndim", None)
+    if ndim == 0 and hasattr(value, "item"):
         return value.item()
+    if ndim is not None and hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, list):
+        return [plain(v) for v in value]
+    if type(value) is tuple:
+        return tuple(plain(v) for v in value)
     return value
 
 

@@ -55,13 +55,17 @@ class Range:
 
     def text(self, integer: bool = False) -> str:
         kind = "an integer" if integer else "a finite number"
+
+        def num(v: float) -> str:  # an integer bound exactly (2147483647, not 2.14748e+09)
+            return str(int(v)) if integer and float(v).is_integer() else f"{v:g}"
+
         if self.lo is None and self.hi is None:
             return kind
         if self.hi is None:
-            return f"{kind} {'>' if self.open_lo else '≥'} {self.lo:g}"
+            return f"{kind} {'>' if self.open_lo else '≥'} {num(self.lo)}"
         lo = "(" if self.open_lo else "["
         hi = ")" if self.open_hi else "]"
-        return f"{kind} in {lo}{self.lo:g}, {self.hi:g}{hi}"
+        return f"{kind} in {lo}{num(self.lo)}, {num(self.hi)}{hi}"
 
 
 POSITIVE = Range(0.0, None, open_lo=True)

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from latentgust_contract.card import SHIPPED_MODEL
-from latentgust_contract.case import add_flags, flag_values
+from latentgust_contract.case import add_flags, flag_values, in_flags
 
 DEFAULT_MODEL = Path(SHIPPED_MODEL)
 
@@ -65,18 +65,19 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     fmus = {n: args.fmus / f"{n}.fmu" for n in ("LatentGustSolver", est_id)}
     missing = [str(p) for p in fmus.values() if not p.is_file()]
     if missing:
-        print(f"latentgust cosim: error: FMU(s) {missing} not built: run `make fmus`", file=sys.stderr)
+        print(f"latentgust cosim: error: FMU(s) {', '.join(missing)} not built: run `make fmus`", file=sys.stderr)
         return 2
+    set_by_flags = dict(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
+                        dropout=args.dropout, order=args.order, slices=args.slices, **flag_values(args))
     try:
-        case = CosimCase(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
-                         dropout=args.dropout, order=args.order, slices=args.slices, **flag_values(args))
+        case = CosimCase(**set_by_flags)
         card = CardSummary.from_card(json.loads((args.model / "card.json").read_text()))
         if round(case.t_final / card.dt) < 1:
             raise CosimError(f"t_final = {case.t_final!r}: shorter than one step of the model (dt = {card.dt:g})")
         paths = output_paths(output_stem(args.out, "run"))
         outputs.check_outputs(paths, [args.model / "card.json", *fmus.values()])
     except CosimError as err:
-        print(f"latentgust cosim: error: {err}", file=sys.stderr)
+        print(f"latentgust cosim: error: {in_flags(err, set_by_flags)}", file=sys.stderr)
         return 2
 
     def progress(k, n):

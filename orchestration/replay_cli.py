@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from latentgust_contract.card import SHIPPED_MODEL
-from latentgust_contract.case import add_flags, flag_values
+from latentgust_contract.case import add_flags, flag_values, in_flags
 
 #: the estimator flags of the signal table this command takes
 FLAGS = ("--noise-variance", "--ensemble", "--seed", "--field-every")
@@ -57,7 +57,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not est_fmu.is_file():
         print(f"latentgust replay: error: FMU {est_fmu} not built: run `make fmus`", file=sys.stderr)
         return 2
-    stop = None
+    stop, over = None, {}
     try:
         paths = output_paths(output_stem(args.out or Path("results/replay") / Path(args.file).stem,
                                          Path(args.file).stem))
@@ -75,7 +75,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print(f"latentgust replay: {stop.message if stop else 'interrupted'} (no output written; an earlier "
                   "set is kept)", file=sys.stderr)
             return stop.code if stop else 130
-        print(f"latentgust replay: error: {err} (no output written; an earlier set is kept)", file=sys.stderr)
+        print(f"latentgust replay: error: {in_flags(err, over)} (no output written; an earlier set is kept)",
+              file=sys.stderr)
         return 2
     png, nc = paths["png"], paths["nc"]
     e, tm = errors(res), res.timings

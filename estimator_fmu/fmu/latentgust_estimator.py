@@ -71,7 +71,7 @@ class LatentGustEstimator(ContractSlave):
             except (ValueError, TypeError) as err:
                 raise ConfigError("initial_latent", p["initial_latent"], "a JSON list of numbers") from err
         kw = {name: bool(p[row.name]) if row.type == "Boolean" else p[row.name] for name, row in ROWS.items()}
-        v = p["process_noise_variance"]
+        v = ESTIMATOR_BY_NAME["process_noise_variance"].check(p["process_noise_variance"])  # 0: the card's Q
         return EstimatorSettings(**kw, initial_latent=init, slices=_parse_slices(p["slices"]), piv=bool(p["piv_file"]),
                                  process_noise_variance=float(v) if v else None)
 

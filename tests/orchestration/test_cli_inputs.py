@@ -25,26 +25,38 @@ def dummy(tmp_path):
     return model, fmus, tmp_path
 
 
-@pytest.mark.parametrize("flag, value, named", [
-    ("--ensemble", "4294967298", "ensemble_size"),  # wrapped to M = 2 by the 32-bit FMI Integer
-    ("--ensemble", "10001", "ensemble_size"),
-    ("--ensemble", "1", "ensemble_size"),
-    ("--seed", "4294967295", "filter_seed"),  # reported as −1
-    ("--seed", "-1", "filter_seed"),
-    ("--dropout", "2", "dropout"),
-    ("--sigma", "0", "sigma"),
-    ("--K", "nan", "K"),
-    ("--Dy", "inf", "Dy"),
-    ("--noise-variance", "0", "noise_variance"),
-    ("--field-every", "0", "field_every"),
+@pytest.mark.parametrize("flag, value, expected", [
+    ("--ensemble", "4294967298", "[2, 10000]"),  # wrapped to M = 2 by the 32-bit FMI Integer
+    ("--ensemble", "10001", "[2, 10000]"),
+    ("--ensemble", "1", "[2, 10000]"),
+    ("--seed", "4294967295", "[0, 2147483647]"),  # reported as −1
+    ("--seed", "-1", "[0, 2147483647]"),
+    ("--dropout", "2", "[0, 1)"),
+    ("--sigma", "0", "positive"),
+    ("--K", "nan", "finite"),
+    ("--Dy", "inf", "finite"),
+    ("--noise-variance", "0", "> 0"),
+    ("--field-every", "0", "≥ 1"),
+    ("--t-final", "-1", "positive"),
 ])
-def test_cosim_refuses_out_of_range_values_in_one_line(dummy, capsys, flag, value, named):
+def test_cosim_refuses_out_of_range_values_in_one_line(dummy, capsys, flag, value, expected):
+    """One line naming the flag the user typed (``--seed``, not the case field ``filter_seed``)."""
     model, fmus, tmp = dummy
     code = main(["cosim", "--model", str(model), "--fmus", str(fmus), "--out", str(tmp / "r"), flag, value])
     err = capsys.readouterr().err.strip()
-    assert code == 2 and err.startswith("latentgust cosim: error:") and named in err, err
+    assert code == 2 and err.startswith(f"latentgust cosim: error: {flag}: got ") and expected in err, err
     assert "\n" not in err and "Traceback" not in err and "BadZipFile" not in err
     assert not list(tmp.glob("r*"))
+
+
+def test_cosim_names_the_missing_fmus_as_paths_not_a_list(tmp_path, capsys):
+    model = tmp_path / "model"
+    shutil.copytree(FIXTURE, model)
+    code = main(["cosim", "--model", str(model), "--fmus", str(tmp_path / "none"), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip()
+    none = tmp_path / "none"
+    assert code == 2 and f"FMU(s) {none / 'LatentGustSolver.fmu'}, {none / 'LatentGustEstimator.fmu'} not built" in err
+    assert "[" not in err, err
 
 
 # -- outputs never replace inputs (issue 31 §1) and take their names whole (§3) ------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -13,6 +14,8 @@ import solver_fmu.plotting  # noqa: F401
 import solver_fmu.run
 from estimator_fmu.errors import ConfigError
 from estimator_fmu.observations import slice_mask
+from latentgust_contract.case import CosimCase, add_flags
+from latentgust_contract.errors import ContractError
 from orchestration.cli import build_config, main, make_parser
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny"
@@ -67,6 +70,27 @@ def test_values_in_messages_are_plain_numbers():
     with pytest.raises(ContractError) as err:
         CosimCase(K=np.float64("nan"))
     assert "np.float64" not in str(err.value) and "got nan" in str(err.value), str(err.value)
+
+
+def test_numpy_values_inside_a_list_are_plain_numbers():
+    """A list or array of NumPy scalars (an FMU's ``initial_latent``) prints as the numbers it holds."""
+    from estimator_fmu.errors import ConfigError as EstimatorConfigError
+
+    err = EstimatorConfigError("initial_latent", [np.float64(1.0), np.float64(2.5)], "4 finite numbers")
+    assert str(err) == "initial_latent: got [1.0, 2.5], expected 4 finite numbers", str(err)
+    assert "got [[1, 2]]" in str(ContractError("xs", np.array([[1, 2]]), "…"))
+    assert "got (0.5, nan)" in str(ContractError("pair", (np.float32(0.5), np.float64("nan")), "…"))
+
+
+def test_integer_ranges_print_their_bounds_exactly():
+    """``--seed -1``: the bound is 2147483647 (the FMI Integer's), not 2.14748e+09; the help text too."""
+    with pytest.raises(ContractError) as err:
+        CosimCase(filter_seed=-1)
+    assert str(err.value).endswith("expected an integer in [0, 2147483647]"), str(err.value)
+    parser = argparse.ArgumentParser()
+    add_flags(parser, "--seed")
+    text = parser.format_help()
+    assert "2147483647" in text and "e+09" not in text, text
 
 
 def test_a_slice_outside_the_crop_is_named_as_the_user_knows_it():

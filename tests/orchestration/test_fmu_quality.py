@@ -72,6 +72,20 @@ def test_estimator_missing_model_and_bad_parameter(fmus, tmp_path, model_path):
         _fails(e.initialize, {"model_path": str(model_path), "variant": "etkf"}, match="variant")
 
 
+def test_estimator_parameter_errors_name_fmu_values_not_python_ones(fmus, model_path):
+    """process_noise_variance −1: the FMU's 'the card's Q' is 0 (a Python None before); a latent list of
+    the wrong length prints the numbers (np.float64(…) before)."""
+    par = {"model_path": str(model_path), "ensemble_size": 20}
+    with FMU(fmus["estimator"], "e") as e:
+        err = _fails(e.initialize, {**par, "process_noise_variance": -1.0},
+                     match="process_noise_variance: got -1.0, expected a finite number ≥ 0")
+    with FMU(fmus["estimator"], "e") as e:
+        err2 = _fails(e.initialize, {**par, "initial_latent": "[1, 2]"},
+                      match="initial_latent: got [1.0, 2.0], expected 4 finite numbers")
+    text = " ".join(err.messages + err2.messages)
+    assert "None" not in text and "np." not in text, text
+
+
 def test_estimator_nan_missing_and_inf_sensors(fmus, model_path):
     with FMU(fmus["estimator"], "e") as e:
         e.initialize({"model_path": str(model_path), "ensemble_size": 30})

@@ -191,8 +191,11 @@ def load_result(path: str | os.PathLike) -> SimulationResult:
         raise RestartFileError(f"result file {path} does not exist")
     try:
         with h5netcdf.File(path, "r") as f:
-            if f.attrs.get("schema") != SCHEMA:
-                raise ValueError(f"schema {f.attrs.get('schema')!r}, expected {SCHEMA!r}")
+            schema = f.attrs.get("schema")
+            if schema != SCHEMA:
+                got = ("no schema attribute (a file of the pre-schema layout, or not a LatentGust result)"
+                       if schema is None else f"schema {schema!r}")
+                raise ValueError(f"{got}, expected schema {SCHEMA!r}")
             v = {name: f.variables[name][...] for name in f.variables}
             cfg = SolverConfig.from_dict(json.loads(f.attrs["config"]))
             return SimulationResult(

@@ -77,8 +77,9 @@ def test_a_result_file_of_the_old_layout_gives_a_named_error(tmp_path):
     old = tmp_path / "old.h5"
     with h5py.File(old, "w") as f:  # the pre-schema writer: plain datasets, no schema attribute
         f.create_dataset("t", data=np.zeros(3))
-    with pytest.raises(RestartFileError, match="schema None, expected 'latentgust-result'"):
+    with pytest.raises(RestartFileError, match="no schema attribute .*expected schema 'latentgust-result'") as info:
         load_result(old)
+    assert "None" not in str(info.value), str(info.value)  # "schema None" before
 
 
 def test_blow_up_stops_with_time_and_place():

@@ -234,3 +234,24 @@ def test_check_card_refuses_a_crop_that_disagrees_with_its_nodes(edit):
     edit(raw["grid"])
     with pytest.raises(ArtifactSchemaError, match="crop"):
         check_card(raw)
+
+
+def test_every_row_of_the_bad_input_table_names_a_test_that_exists():
+    """docs/contract.md's 'Bad input → the named error': each row cites ``file::test`` (``::test`` = the
+    file before it); each is a test function of that file, so the table cannot cite a test that is gone."""
+    import re
+
+    text = (ROOT / "docs" / "contract.md").read_text()
+    section = text[text.index("## Bad input → the named error"):]
+    section = section[:section.index("\n## ", 1)]
+    rows = [r for r in section.splitlines() if r.startswith("| ") and not r.startswith("| bad input")]
+    assert len(rows) >= 40
+    for row in rows:
+        refs = [ref for ref in re.findall(r"`([^`]+)`", row.rstrip(" |").split(" | ")[-1]) if "::" in ref]
+        assert refs, f"row without a test: {row}"
+        current = None
+        for ref in refs:
+            file, name = ref.split("::")
+            current = file or current
+            source = (ROOT / "tests" / current).read_text()
+            assert re.search(rf"^def {re.escape(name)}\(", source, re.M), f"{current}::{name} (row: {row[:60]}…)"

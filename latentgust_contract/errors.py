@@ -15,10 +15,10 @@ def plain(value: object) -> object:
     """A value as the user wrote it: a NumPy scalar as the Python number it holds, an array as
     nested lists, a list or tuple with its items made plain (no ``np.float64(…)`` or ``array(…)``
     in a message)."""
-    ndim = getattr(value, "ndim", None)
+    ndim = None if isinstance(value, type) else getattr(value, "ndim", None)  # a class (np.int32): as it is
     if ndim == 0 and hasattr(value, "item"):
         return value.item()
-    if ndim is not None and hasattr(value, "tolist"):
+    if isinstance(ndim, int) and hasattr(value, "tolist"):
         return value.tolist()
     if isinstance(value, list):
         return [plain(v) for v in value]

@@ -80,6 +80,7 @@ def test_numpy_values_inside_a_list_are_plain_numbers():
     assert str(err) == "initial_latent: got [1.0, 2.5], expected 4 finite numbers", str(err)
     assert "got [[1, 2]]" in str(ContractError("xs", np.array([[1, 2]]), "…"))
     assert "got (0.5, nan)" in str(ContractError("pair", (np.float32(0.5), np.float64("nan")), "…"))
+    assert "got <class 'numpy.int32'>" in str(ContractError("dtype", np.int32, "…"))  # a class stays as it is
 
 
 def test_integer_ranges_print_their_bounds_exactly():

@@ -17,13 +17,13 @@ call returns fmi2Error.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 from pythonfmu.enums import Fmi2Status
 
 from latentgust_contract.card import CardSummary
+from latentgust_contract.files import check_output_file, write_atomic
 from latentgust_contract.fmu import ContractSlave, Refused
 from latentgust_contract.signals import ESTIMATOR, ESTIMATOR_BY_NAME, N_LATENT_MAX, N_SENSORS, N_SLICE_ROWS, N_SLICES
 
@@ -71,7 +71,7 @@ class LatentGustEstimator(ContractSlave):
             except (ValueError, TypeError) as err:
                 raise ConfigError("initial_latent", p["initial_latent"], "a JSON list of numbers") from err
         kw = {name: bool(p[row.name]) if row.type == "Boolean" else p[row.name] for name, row in ROWS.items()}
-        v = p["process_noise_variance"]
+        v = ESTIMATOR_BY_NAME["process_noise_variance"].check(p["process_noise_variance"])  # 0: the card's Q
         return EstimatorSettings(**kw, initial_latent=init, slices=_parse_slices(p["slices"]), piv=bool(p["piv_file"]),
                                  process_noise_variance=float(v) if v else None)
 
@@ -86,6 +86,8 @@ class LatentGustEstimator(ContractSlave):
             raise ConfigError("model_path", "", "a model folder: this FMU was built without a bundled model "
                               "(resources/model), so set model_path")
         ESTIMATOR_BY_NAME["vorticity_every"].check(p["vorticity_every"])
+        for key in ("vorticity_file", "vorticity_std_file"):  # before the model loads
+            check_output_file(key, p[key])
         settings = self.settings()
         model = load_model(folder)
         if model.n > N_LATENT_MAX:
@@ -107,8 +109,11 @@ class LatentGustEstimator(ContractSlave):
         dt = self.values["model_dt"]
         m = round(step_size / dt)  # a doStep of m·model_dt is m cycles, the inputs assimilated in the last
         if m < 1 or abs(step_size - m * dt) > 1e-9 * step_size:
+            hint = (" (the DefaultExperiment's stepSize is the Δt of the model bundled at build time, or of the "
+                    "shipped models without one, not of the model_path model)" if self.p["model_path"] else "")
             raise Refused(f"communication step {step_size!r} differs from the model's forecast step "
-                          f"model_dt = {dt!r} times a whole number (one filter cycle per model_dt)")
+                          f"model_dt = {dt!r} times a whole number (one filter cycle per model_dt): set the host's "
+                          f"communication step to model_dt = {dt!r} or a whole multiple of it{hint}")
         if abs(current_time - self._t) > 1e-9 * max(1.0, abs(self._t)):
             raise Refused(f"fmi2DoStep at t = {current_time!r}, but the estimator is at t = {self._t!r}")
         cp = self.values["Cp"]
@@ -155,12 +160,9 @@ class LatentGustEstimator(ContractSlave):
     def _write_vorticity(self) -> None:
         for key, field in (("vorticity_file", self._est.vorticity_mean),
                            ("vorticity_std_file", self._est.vorticity_std)):
-            path = self.p[key]
-            if not path:
-                continue
-            tmp = f"{path}.{os.getpid()}.{id(self)}.tmp.npy"
-            np.save(tmp, field())
-            os.replace(tmp, path)
+            if self.p[key]:
+                values = field()
+                write_atomic(key, self.p[key], lambda f, values=values: np.save(f, values))
 
 
 def _parse_slices(text: str) -> tuple[float, ...]:

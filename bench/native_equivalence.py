@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from latentgust_contract.card import SHIPPED_MODEL
+
 ROOT = Path(__file__).resolve().parents[1]
 QUANTITIES = ("C_L", "C_D", "alpha", "alpha_dot")
 SEEDS = (0, 1, 2, 3)
@@ -80,7 +82,7 @@ def run_case(path: Path, model, core, M: int = 200) -> dict:
     return rec
 
 
-def run(model: Path = ROOT / "models" / "latentgust-cpu-v2", data: Path | None = None, cases: int | None = None,
+def run(model: Path = ROOT / SHIPPED_MODEL, data: Path | None = None, cases: int | None = None,
         out: Path | None = None) -> dict:
     from estimator_fmu.artifact import load_model
     from estimator_fmu.native.codegen import compile_library
@@ -111,7 +113,7 @@ def run(model: Path = ROOT / "models" / "latentgust-cpu-v2", data: Path | None =
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--model", type=Path, default=ROOT / "models" / "latentgust-cpu-v2")
+    ap.add_argument("--model", type=Path, default=ROOT / SHIPPED_MODEL)
     ap.add_argument("--data", type=Path, default=None, help="dataset folder (default: the card's dataset.path)")
     ap.add_argument("--cases", type=int, default=None, help="at most this many test cases")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "native_equivalence.json")

@@ -9,9 +9,11 @@ if _ROOT not in sys.path:
 
 import pytest  # noqa: E402
 
+from latentgust_contract.card import SHIPPED_MODEL  # noqa: E402
+
 ROOT = Path(_ROOT)
 TINY = ROOT / "tests" / "fixtures" / "model-tiny"
-SHIPPED = ROOT / "models" / "latentgust-cpu-v2"
+SHIPPED = ROOT / SHIPPED_MODEL
 
 
 @pytest.fixture(scope="session")

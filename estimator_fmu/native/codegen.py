@@ -94,12 +94,16 @@ def model_source(folder: str | os.PathLike) -> str:
              _array("cp_mean", np.broadcast_to(cp_mean, (11,))), _array("cp_std", np.broadcast_to(cp_std, (11,)))]
     if err is not None:
         parts.append(_array("cp_err", err))
+    lerr = model.loads_model_error  # physical units², C_L, C_D, alpha, alpha_dot (None: cards without it)
+    if lerr is not None:
+        parts.append(_array("loads_err", [lerr[q] for q in ("C_L", "C_D", "alpha", "alpha_dot")]))
     fl = lambda xs: "{" + ", ".join(repr(x) for x in xs) + "}"  # noqa: E731
     parts.append(
         "const lgn_model LGN_MODEL = {\n"
         f"    {model.n}, {float(model.forecast.dt)!r}, {int(model.forecast.method == 'rk4')},\n"
         f"    {rhs},\n    {loads},\n"
         f"    sqrtQ, xi_eq, cp_mean, cp_std, {'cp_err' if err is not None else 'NULL'},\n"
+        f"    {'loads_err' if lerr is not None else 'NULL'}, {float(np.mean(np.diag(model.Q)))!r},\n"
         f"    {fl(shifts)}, {fl(scales)},\n"
         f"    {_c_string(CardSummary.from_card(model.card).to_json())},\n    {_c_string(card_digest(folder))},\n"
         f"    {_c_string(str(model.card.get('name', '')))}\n}};\n")
@@ -111,6 +115,21 @@ def vars_header(guid: str) -> str:
              "#ifndef LGN_VARS_H", "#define LGN_VARS_H", f'#define LGN_GUID "{guid}"',
              f'#define LGN_MODEL_IDENTIFIER "{MODEL_ID}"']
     lines += [f"#define {v.macro} {v.vr}u /* {v.type} {v.name} */" for v in variables()]
+    for v in variables():  # the parameters' start values and choices, from the signal table
+        if v.causality != "parameter":
+            continue
+        stem = v.macro[3:]
+        if v.type == "String":
+            lines.append(f"#define LGN_START_{stem} {_c_string(v.start)}")
+            if v.choices:
+                lines.append(f"#define LGN_CHOICES_{stem} {{{', '.join(_c_string(c) for c in v.choices)}}}")
+                lines.append(f"#define LGN_N_CHOICES_{stem} {len(v.choices)}")
+        elif v.type == "Boolean":
+            lines.append(f"#define LGN_START_{stem} {int(v.start == 'true')}")
+        elif v.type == "Real":
+            lines.append(f"#define LGN_START_{stem} {float(v.start)!r}")
+        else:
+            lines.append(f"#define LGN_START_{stem} {int(v.start)}")
     return "\n".join([*lines, "#endif", ""])
 
 

@@ -38,6 +38,9 @@ typedef struct {
     const double *xi_eq;           /* (n) the card's initial latent mean */
     const double *cp_mean, *cp_std;           /* (11) Cp normalisation */
     const double *cp_model_error;  /* (11) representation-error variance, or NULL */
+    const double *loads_model_error; /* (4) C_L, C_D, alpha, alpha_dot: representation-error variance (physical
+                                      * units², the card's observation_error.loads_variance), or NULL */
+    double q_diag_mean;            /* mean of diag Q (the collapse floor's scale) */
     double load_shift[4], load_scale[4];      /* C_L, C_D, alpha, alpha_dot: phys = v*scale + shift */
     const char *card_summary, *card_digest, *name;
 } lgn_model;
@@ -66,14 +69,28 @@ enum { LGN_DRAW_INITIAL = 0, LGN_DRAW_PROCESS = 1, LGN_DRAW_OBSERVATION = 2 };
 /* ------------------------------------------------------------------ analysis (lgn_enkf.c) */
 enum { LGN_AUTO = 0, LGN_SENKF = 1, LGN_ES_ENKF = 2 };
 enum { LGN_OK = 0, LGN_ERR_SINGULAR = 1, LGN_ERR_NONFINITE = 2, LGN_ERR_ARG = 3 };
+/* the forecast anomalies' inflation (filters.Inflation): none, EnKF-N (enkf_n.py), innovation-based */
+enum { LGN_INFL_FIXED = 0, LGN_INFL_ENKF_N = 1, LGN_INFL_INNOVATION = 2 };
+typedef struct {
+    int variant, center, adaptive; /* adaptive: LGN_INFL_* */
+    double inflation;              /* multiplicative factor on the analysis anomalies */
+    double rho2_variance;          /* INNOVATION: the variance v_b allowed to rho^2 per cycle */
+    double rho2;                   /* INNOVATION: the running rho^2 (state across cycles; start 1) */
+} lgn_filter;
 /* Analysis of forecast E (M, n) with observed ensemble Y (M, d) and y (d; NaN = missing),
- * variances R (d), perturbations Z (M, d_used) (row i: member i, the used components in order).
- * center: Z is first centred on its ensemble mean and scaled by sqrt(M/(M-1)) (filters.draw_perturbations).
- * Writes Ea (M, n) (may alias E) and *d_used, *variant_used. work: lgn_analysis_work doubles. */
+ * variances R (d), perturbations Z (M, d_used) (row i: member i, the used components in order;
+ * not read by EnKF-N, which is deterministic). f->center: Z is first centred on its ensemble mean
+ * and scaled by sqrt(M/(M-1)) (filters.draw_perturbations). f->adaptive: the prior inflation
+ * (EnKF.analysis); f->rho2 is updated by INNOVATION. Writes Ea (M, n) (may alias E), *d_used,
+ * *variant_used and *l_used (the prior inflation of this analysis, 1 without). work: lgn_analysis_work. */
 size_t lgn_analysis_work(int M, int n, int d);
 int lgn_analysis(int M, int n, int d, const double *E, const double *Y, const double *y, const double *R,
-                 const double *Z, int variant, int center, double inflation, double *Ea, int *d_used,
-                 int *variant_used, double *work);
+                 const double *Z, lgn_filter *f, double *Ea, int *d_used, int *variant_used, double *l_used,
+                 double *work);
+/* The innovation gate (filters.gate): bad[j] = 1 for observed y_j whose |y_j - mean Y_j| exceeds
+ * threshold * sqrt(var_j Y (ddof 1) + R_j), or whose ratio is not finite; threshold <= 0: only those.
+ * Returns the count. */
+int lgn_gate(int M, int d, const double *Y, const double *y, const double *R, double threshold, int *bad);
 /* Effective rank (99 % energy) of the state Gramian C = S (1/M sum_i J_i^T diag(1/R) J_i) S,
  * S = symmetric root of the ensemble covariance of E, J_i the pressure head's Jacobian rows
  * of the used sensors (y not NaN). */
@@ -88,7 +105,13 @@ typedef struct {
     int M, variant, model_error, center; /* center: DAPPER's PertObs centring of the perturbations */
     double noise_variance_cp, inflation, initial_bias, initial_variance, process_noise_variance;
     uint64_t seed;
+    /* bad readings, divergence, calibration (the signal table's rows; session.py) */
+    double innovation_gate, collapse_fraction, inflation_variance;
+    int stuck_cycles, adaptive, predictive_error;
 } lgn_settings;
+
+#define LGN_MAX_MESSAGES 4
+#define LGN_MESSAGE 256
 
 typedef struct {
     const lgn_model *m;
@@ -100,6 +123,16 @@ typedef struct {
     double xi_mean[LGN_MAX_N], xi_std[LGN_MAX_N], spread, innovation_rms;
     int n_assimilated, gramian_rank;
     char error[256];
+    /* health (session.py): readings dropped this cycle by the gate and as stuck, the gate's total,
+     * ensemble status (0 ok, 1 collapsed), collapsed cycles, the prior inflation of the last analysis */
+    int n_rejected, n_stuck, rejected_total, status, collapsed_cycles;
+    double prior_inflation;
+    int n_messages; /* this cycle's warnings (fmi2Warning in the FMU) */
+    char messages[LGN_MAX_MESSAGES][LGN_MESSAGE];
+    /* state */
+    lgn_filter filter;
+    double spread_floor, last_y[LGN_N_SENSORS];
+    int same[LGN_N_SENSORS], have_last;
 } lgn_session;
 
 /* 0 on success; else a message in s->error. */

@@ -4,7 +4,9 @@
  * called in; `allowed` checks it and logs "fmi2X called in state Y" with fmi2Error otherwise
  * (the pattern of the Modelica Association's Reference-FMUs). One fmi2DoStep = one forecast–
  * analysis cycle (lgn_session_step) with the inputs Cp[1..11] (physical; NaN: missing); the
- * step must equal the model's Δt. Value references come from the generated lgn_vars.h. */
+ * step must equal the model's Δt; a cycle that dropped readings (gate, stuck sensor) or found the
+ * ensemble collapsed logs why and returns fmi2Warning, a diverged one fmi2Error. Value references,
+ * parameter start values and string choices come from the generated lgn_vars.h (the signal table). */
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -93,7 +95,7 @@ typedef struct {
     char name[128];
     int state, logging, have_session;
     lgn_settings set;
-    char variant[16];
+    char variant[16], adaptive[16];
     double cp[LGN_N_SENSORS];
     lgn_session ses;
 } Comp;
@@ -123,11 +125,21 @@ static int allowed(Comp *c, int fn) {
     return 0;
 }
 
-static void defaults(Comp *c) {
-    c->set = (lgn_settings){.M = 200, .variant = LGN_AUTO, .model_error = 1, .center = 0, .noise_variance_cp = 1e-4,
-                            .inflation = 1.0, .initial_bias = 0.01, .initial_variance = 1e-4,
-                            .process_noise_variance = 0.0, .seed = 0};
-    strcpy(c->variant, "auto");
+static const char *VARIANTS[] = LGN_CHOICES_VARIANT;            /* index = LGN_AUTO, LGN_SENKF, LGN_ES_ENKF */
+static const char *ADAPTIVE[] = LGN_CHOICES_ADAPTIVE_INFLATION;  /* index = LGN_INFL_FIXED, _ENKF_N, _INNOVATION */
+
+static void defaults(Comp *c) { /* the start values of the model description (the signal table's defaults) */
+    c->set = (lgn_settings){.M = LGN_START_ENSEMBLE_SIZE, .model_error = LGN_START_MODEL_ERROR,
+                            .center = LGN_START_CENTER_PERTURBATIONS, .noise_variance_cp = LGN_START_NOISE_VARIANCE_CP,
+                            .inflation = LGN_START_INFLATION, .initial_bias = LGN_START_INITIAL_BIAS,
+                            .initial_variance = LGN_START_INITIAL_VARIANCE,
+                            .process_noise_variance = LGN_START_PROCESS_NOISE_VARIANCE, .seed = LGN_START_SEED,
+                            .innovation_gate = LGN_START_INNOVATION_GATE,
+                            .collapse_fraction = LGN_START_COLLAPSE_FRACTION,
+                            .inflation_variance = LGN_START_INFLATION_VARIANCE, .stuck_cycles = LGN_START_STUCK_CYCLES,
+                            .predictive_error = LGN_START_PREDICTIVE_ERROR};
+    snprintf(c->variant, sizeof c->variant, "%s", LGN_START_VARIANT);
+    snprintf(c->adaptive, sizeof c->adaptive, "%s", LGN_START_ADAPTIVE_INFLATION);
     for (int j = 0; j < LGN_N_SENSORS; ++j) c->cp[j] = NAN;
 }
 
@@ -184,17 +196,26 @@ EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
     return fmi2OK;
 }
 
+/* the index of value among choices, or −1 with a named error */
+static int choice(Comp *c, const char *name, const char *value, const char **choices, int n) {
+    char list[128];
+    size_t p = 0;
+    for (int i = 0; i < n; ++i) {
+        if (!strcmp(value, choices[i])) return i;
+        p += (size_t)snprintf(list + p, sizeof list - p, "%s'%s'", i ? ", " : "", choices[i]);
+        if (p >= sizeof list) p = sizeof list - 1;
+    }
+    logf_(c, fmi2Error, "logStatusError", "ConfigError: %s: got '%s', expected one of %s", name, value, list);
+    return -1;
+}
+
 EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     Comp *c = comp;
     if (!allowed(c, F_ExitInitializationMode)) return fmi2Error;
-    const char *names[] = {"auto", "senkf", "es"};
-    c->set.variant = -1;
-    for (int v = 0; v < 3; ++v)
-        if (!strcmp(c->variant, names[v])) c->set.variant = v;
-    if (c->set.variant < 0) {
+    c->set.variant = choice(c, "variant", c->variant, VARIANTS, LGN_N_CHOICES_VARIANT);
+    c->set.adaptive = choice(c, "adaptive_inflation", c->adaptive, ADAPTIVE, LGN_N_CHOICES_ADAPTIVE_INFLATION);
+    if (c->set.variant < 0 || c->set.adaptive < 0) {
         c->state = ERROR;
-        logf_(c, fmi2Error, "logStatusError", "ConfigError: variant: got '%s', expected one of 'auto', 'senkf', 'es'",
-              c->variant);
         return fmi2Error;
     }
     if (lgn_session_init(&c->ses, &LGN_MODEL, &c->set)) {
@@ -227,10 +248,10 @@ EXPORT fmi2Status fmi2Reset(fmi2Component comp) {
 /* ---------------------------------------------------------------- variables */
 static int is_parameter(fmi2ValueReference vr, int type) { /* type: 0 Real, 1 Integer, 2 Boolean, 3 String */
     switch (type) {
-    case 0: return vr >= VR_NOISE_VARIANCE_CP && vr <= VR_INITIAL_VARIANCE;
-    case 1: return vr == VR_ENSEMBLE_SIZE || vr == VR_SEED;
-    case 2: return vr == VR_MODEL_ERROR || vr == VR_CENTER_PERTURBATIONS;
-    default: return vr == VR_VARIANT;
+    case 0: return vr >= VR_NOISE_VARIANCE_CP && vr <= VR_INFLATION_VARIANCE;
+    case 1: return vr == VR_ENSEMBLE_SIZE || vr == VR_SEED || vr == VR_STUCK_CYCLES;
+    case 2: return vr == VR_MODEL_ERROR || vr == VR_CENTER_PERTURBATIONS || vr == VR_PREDICTIVE_ERROR;
+    default: return vr == VR_VARIANT || vr == VR_ADAPTIVE_INFLATION;
     }
 }
 
@@ -264,6 +285,10 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[],
         else switch (r) {
             case VR_INNOVATION_RMS: v = s ? s->innovation_rms : 0.0; break;
             case VR_SPREAD: v = s ? s->spread : 0.0; break;
+            case VR_PRIOR_INFLATION: v = s ? s->prior_inflation : 0.0; break; /* the start value before a run */
+            case VR_INNOVATION_GATE: v = c->set.innovation_gate; break;
+            case VR_COLLAPSE_FRACTION: v = c->set.collapse_fraction; break;
+            case VR_INFLATION_VARIANCE: v = c->set.inflation_variance; break;
             case VR_MODEL_DT: v = LGN_MODEL.dt; break;
             case VR_NOISE_VARIANCE_CP: v = c->set.noise_variance_cp; break;
             case VR_PROCESS_NOISE_VARIANCE: v = c->set.process_noise_variance; break;
@@ -289,6 +314,10 @@ EXPORT fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr
         case VR_N_ASSIMILATED: value[i] = s ? s->n_assimilated : 0; break;
         case VR_CYCLE: value[i] = s ? s->k : 0; break;
         case VR_GRAMIAN_RANK: value[i] = s ? s->gramian_rank : 0; break;
+        case VR_STUCK_CYCLES: value[i] = c->set.stuck_cycles; break;
+        case VR_N_REJECTED: value[i] = s ? s->n_rejected + s->n_stuck : 0; break; /* gate and stuck */
+        case VR_REJECTED_TOTAL: value[i] = s ? s->rejected_total : 0; break;
+        case VR_ENSEMBLE_STATUS: value[i] = s ? s->status : 0; break;
         default: return unknown(c, "fmi2GetInteger", vr[i]);
         }
     return fmi2OK;
@@ -300,6 +329,7 @@ EXPORT fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr
     for (size_t i = 0; i < nvr; ++i) {
         if (vr[i] == VR_MODEL_ERROR) value[i] = c->set.model_error;
         else if (vr[i] == VR_CENTER_PERTURBATIONS) value[i] = c->set.center;
+        else if (vr[i] == VR_PREDICTIVE_ERROR) value[i] = c->set.predictive_error;
         else return unknown(c, "fmi2GetBoolean", vr[i]);
     }
     return fmi2OK;
@@ -310,6 +340,7 @@ EXPORT fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[
     if (!allowed(c, F_GetString)) return fmi2Error;
     for (size_t i = 0; i < nvr; ++i) switch (vr[i]) {
         case VR_VARIANT: value[i] = c->variant; break;
+        case VR_ADAPTIVE_INFLATION: value[i] = c->adaptive; break;
         case VR_CARD_DIGEST: value[i] = LGN_MODEL.card_digest; break;
         case VR_CARD_SUMMARY: value[i] = LGN_MODEL.card_summary; break;
         default: return unknown(c, "fmi2GetString", vr[i]);
@@ -335,6 +366,9 @@ EXPORT fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[],
         case VR_PROCESS_NOISE_VARIANCE: c->set.process_noise_variance = value[i]; break;
         case VR_INFLATION: c->set.inflation = value[i]; break;
         case VR_INITIAL_BIAS: c->set.initial_bias = value[i]; break;
+        case VR_INNOVATION_GATE: c->set.innovation_gate = value[i]; break;
+        case VR_COLLAPSE_FRACTION: c->set.collapse_fraction = value[i]; break;
+        case VR_INFLATION_VARIANCE: c->set.inflation_variance = value[i]; break;
         default: c->set.initial_variance = value[i]; break;
         }
     }
@@ -350,9 +384,11 @@ EXPORT fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr
         if (!PARAMETERS_OPEN(c)) return fixed_parameter(c, "fmi2SetInteger", vr[i]);
         if (vr[i] == VR_ENSEMBLE_SIZE) c->set.M = value[i];
         else if (value[i] < 0) {
-            logf_(c, fmi2Error, "logStatusError", "fmi2SetInteger: seed = %d: expected an integer >= 0", value[i]);
+            logf_(c, fmi2Error, "logStatusError", "fmi2SetInteger: %s = %d: expected an integer >= 0",
+                  vr[i] == VR_SEED ? "seed" : "stuck_cycles", value[i]);
             return fmi2Error;
-        } else c->set.seed = (uint64_t)value[i];
+        } else if (vr[i] == VR_SEED) c->set.seed = (uint64_t)value[i];
+        else c->set.stuck_cycles = value[i];
     }
     return fmi2OK;
 }
@@ -365,6 +401,7 @@ EXPORT fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr
         if (!is_parameter(vr[i], 2)) return unknown(c, "fmi2SetBoolean", vr[i]);
         if (!PARAMETERS_OPEN(c)) return fixed_parameter(c, "fmi2SetBoolean", vr[i]);
         if (vr[i] == VR_MODEL_ERROR) c->set.model_error = value[i] != 0;
+        else if (vr[i] == VR_PREDICTIVE_ERROR) c->set.predictive_error = value[i] != 0;
         else c->set.center = value[i] != 0;
     }
     return fmi2OK;
@@ -377,7 +414,8 @@ EXPORT fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[
     for (size_t i = 0; i < nvr; ++i) {
         if (!is_parameter(vr[i], 3)) return unknown(c, "fmi2SetString", vr[i]);
         if (!PARAMETERS_OPEN(c)) return fixed_parameter(c, "fmi2SetString", vr[i]);
-        snprintf(c->variant, sizeof c->variant, "%s", value[i] ? value[i] : "");
+        char *dst = vr[i] == VR_VARIANT ? c->variant : c->adaptive;
+        snprintf(dst, sizeof c->variant, "%s", value[i] ? value[i] : "");
     }
     return fmi2OK;
 }
@@ -396,7 +434,9 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boo
         logf_(c, fmi2Error, "logStatusError", "%s", c->ses.error);
         return fmi2Error;
     }
-    return fmi2OK;
+    for (int i = 0; i < c->ses.n_messages; ++i) /* dropped readings, a collapsed ensemble */
+        logf_(c, fmi2Warning, "logStatusWarning", "%s", c->ses.messages[i]);
+    return c->ses.n_messages ? fmi2Warning : fmi2OK;
 }
 
 /* ---------------------------------------------------------------- not provided */

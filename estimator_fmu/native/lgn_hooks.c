@@ -40,11 +40,14 @@ int lgn_model_gramian_rank(int M, const double *E, const double *y, const double
 }
 
 int lgn_analysis_alloc(int M, int n, int d, const double *E, const double *Y, const double *y, const double *R,
-                       const double *Z, int variant, int center, double inflation, double *Ea, int *d_used,
-                       int *variant_used) {
+                       const double *Z, int variant, int center, double inflation, int adaptive, double rho2_variance,
+                       double *rho2, double *Ea, int *d_used, int *variant_used, double *l_used) {
     double *w = malloc(sizeof(double) * lgn_analysis_work(M, n, d));
     if (!w) return LGN_ERR_ARG;
-    int rc = lgn_analysis(M, n, d, E, Y, y, R, Z, variant, center, inflation, Ea, d_used, variant_used, w);
+    lgn_filter f = {.variant = variant, .center = center, .adaptive = adaptive, .inflation = inflation,
+                    .rho2_variance = rho2_variance, .rho2 = *rho2};
+    int rc = lgn_analysis(M, n, d, E, Y, y, R, Z, &f, Ea, d_used, variant_used, l_used, w);
+    *rho2 = f.rho2;
     free(w);
     return rc;
 }

@@ -13,23 +13,52 @@ from ..errors import ConfigError
 
 _D = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
 VARIANTS = {"auto": 0, "senkf": 1, "es": 2}
+ADAPTIVE = {"none": 0, "enkf_n": 1, "innovation": 2}
 N_SENSORS = 11
 
 
 class Settings(C.Structure):
     _fields_ = [("M", C.c_int), ("variant", C.c_int), ("model_error", C.c_int), ("center", C.c_int),
                 ("noise_variance_cp", C.c_double), ("inflation", C.c_double), ("initial_bias", C.c_double),
-                ("initial_variance", C.c_double), ("process_noise_variance", C.c_double), ("seed", C.c_uint64)]
+                ("initial_variance", C.c_double), ("process_noise_variance", C.c_double), ("seed", C.c_uint64),
+                ("innovation_gate", C.c_double), ("collapse_fraction", C.c_double), ("inflation_variance", C.c_double),
+                ("stuck_cycles", C.c_int), ("adaptive", C.c_int), ("predictive_error", C.c_int)]
 
 
-class _Session(C.Structure):  # the leading fields of lgn_session (lgn.h), up to the outputs
+class _Filter(C.Structure):  # lgn_filter
+    _fields_ = [("variant", C.c_int), ("center", C.c_int), ("adaptive", C.c_int), ("inflation", C.c_double),
+                ("rho2_variance", C.c_double), ("rho2", C.c_double)]
+
+
+class _Session(C.Structure):  # the fields of lgn_session (lgn.h)
     _fields_ = [("m", C.c_void_p), ("s", Settings), ("n", C.c_int), ("k", C.c_int),
                 *[(f, C.POINTER(C.c_double)) for f in ("E", "Ef", "Y", "L", "Z", "work", "sqrtQ")],
                 ("R", C.c_double * N_SENSORS), ("load_mean", C.c_double * 4), ("load_std", C.c_double * 4),
                 ("cp_mean", C.c_double * N_SENSORS), ("cp_std", C.c_double * N_SENSORS),
                 ("xi_mean", C.c_double * 16), ("xi_std", C.c_double * 16), ("spread", C.c_double),
                 ("innovation_rms", C.c_double), ("n_assimilated", C.c_int), ("gramian_rank", C.c_int),
-                ("error", C.c_char * 256)]
+                ("error", C.c_char * 256), ("n_rejected", C.c_int), ("n_stuck", C.c_int),
+                ("rejected_total", C.c_int), ("status", C.c_int), ("collapsed_cycles", C.c_int),
+                ("prior_inflation", C.c_double), ("n_messages", C.c_int), ("messages", (C.c_char * 256) * 4),
+                ("filter", _Filter), ("spread_floor", C.c_double), ("last_y", C.c_double * N_SENSORS),
+                ("same", C.c_int * N_SENSORS), ("have_last", C.c_int)]
+
+
+#: signal-table parameter → lgn_settings field
+FIELDS = {"ensemble_size": "M", "variant": "variant", "model_error": "model_error",
+          "center_perturbations": "center", "noise_variance_cp": "noise_variance_cp", "inflation": "inflation",
+          "initial_bias": "initial_bias", "initial_variance": "initial_variance",
+          "process_noise_variance": "process_noise_variance", "seed": "seed", "innovation_gate": "innovation_gate",
+          "collapse_fraction": "collapse_fraction", "inflation_variance": "inflation_variance",
+          "stuck_cycles": "stuck_cycles", "adaptive_inflation": "adaptive", "predictive_error": "predictive_error"}
+
+
+def _c_value(name: str, v):
+    if name == "variant":
+        return VARIANTS[v]
+    if name == "adaptive_inflation":
+        return ADAPTIVE[v]
+    return int(v) if isinstance(v, bool) else v
 
 
 class Core:
@@ -42,7 +71,9 @@ class Core:
         lib.lgn_model_jacobian.argtypes = [C.c_int, _D, _D]
         lib.lgn_model_gramian_rank.argtypes = [C.c_int, _D, _D, _D, C.c_double]
         lib.lgn_analysis_alloc.argtypes = [C.c_int, C.c_int, C.c_int, _D, _D, _D, _D, _D, C.c_int, C.c_int, C.c_double,
-                                           _D, C.POINTER(C.c_int), C.POINTER(C.c_int)]
+                                           C.c_int, C.c_double, C.POINTER(C.c_double), _D, C.POINTER(C.c_int),
+                                           C.POINTER(C.c_int), C.POINTER(C.c_double)]
+        lib.lgn_gate.argtypes = [C.c_int, C.c_int, _D, _D, _D, C.c_double, np.ctypeslib.ndpointer(np.intc)]
         lib.lgn_normals.argtypes = [C.c_uint64, C.c_uint32, C.c_uint32, C.c_size_t, _D]
         lib.lgn_philox4x32.argtypes = [C.POINTER(C.c_uint32 * 4), C.POINTER(C.c_uint32 * 2),
                                        C.POINTER(C.c_uint32 * 4)]
@@ -86,20 +117,29 @@ class Core:
         return int(self.lib.lgn_model_gramian_rank(E.shape[0], E, np.ascontiguousarray(y, np.float64),
                                                    np.ascontiguousarray(R, np.float64), energy))
 
-    def analysis(self, E, Y, y, R, Z, variant: str = "auto", inflation: float = 1.0,
-                 center: bool = False) -> tuple[np.ndarray, int, int]:
-        """(Ea, d_used, variant used: 1 sEnKF, 2 ES-EnKF, 0 none); raises RuntimeError on a failed analysis."""
+    def gate(self, Y, y, R, threshold: float) -> np.ndarray:
+        """The innovation gate's rejected readings (bool, y's shape)."""
+        Y = np.ascontiguousarray(Y, np.float64)
+        bad = np.zeros(Y.shape[1], np.intc)
+        self.lib.lgn_gate(Y.shape[0], Y.shape[1], Y, np.ascontiguousarray(y, np.float64),
+                          np.ascontiguousarray(R, np.float64), float(threshold), bad)
+        return bad.astype(bool)
+
+    def analysis(self, E, Y, y, R, Z, variant: str = "auto", inflation: float = 1.0, center: bool = False,
+                 adaptive: str = "none", rho2: float = 1.0, rho2_variance: float = 1e-3) -> tuple:
+        """(Ea, d_used, variant used: 1 sEnKF, 2 ES-EnKF, 0 none, the prior inflation l, the updated ρ²);
+        raises RuntimeError on a failed analysis."""
         E = np.ascontiguousarray(E, np.float64)
         M, n = E.shape
         Y, y = np.ascontiguousarray(Y, np.float64), np.ascontiguousarray(y, np.float64)
         Z = np.ascontiguousarray(Z, np.float64).reshape(-1) if np.size(Z) else np.zeros(1)
-        Ea, du, vu = np.empty_like(E), C.c_int(), C.c_int()
+        Ea, du, vu, lu, r2 = np.empty_like(E), C.c_int(), C.c_int(), C.c_double(), C.c_double(rho2)
         rc = self.lib.lgn_analysis_alloc(M, n, y.size, E, Y, y, np.ascontiguousarray(R, np.float64), Z,
-                                         VARIANTS[variant], int(center), float(inflation), Ea,
-                                         C.byref(du), C.byref(vu))
+                                         VARIANTS[variant], int(center), float(inflation), ADAPTIVE[adaptive],
+                                         float(rho2_variance), C.byref(r2), Ea, C.byref(du), C.byref(vu), C.byref(lu))
         if rc:
             raise RuntimeError(f"lgn_analysis returned {rc}")
-        return Ea, du.value, vu.value
+        return Ea, du.value, vu.value, lu.value, r2.value
 
     def normals(self, seed: int, k: int, purpose: int, count: int) -> np.ndarray:
         z = np.empty(max(count, 1))
@@ -118,13 +158,17 @@ class Core:
 class Session:
     """A C estimation run (``lgn_session``): ``step(cp)`` and the outputs as attributes."""
 
-    def __init__(self, core: Core, ensemble_size: int = 200, variant: str = "auto", model_error: bool = True,
-                 noise_variance_cp: float = 1e-4, inflation: float = 1.0, initial_bias: float = 0.01,
-                 initial_variance: float = 1e-4, process_noise_variance: float = 0.0, seed: int = 0,
-                 center_perturbations: bool = False):
+    def __init__(self, core: Core, **settings):
+        """``settings``: the FMU's parameters by their signal-table names (the table's defaults for the others)."""
+        from latentgust_contract.signals import ESTIMATOR_BY_NAME
+
+        unknown = set(settings) - set(FIELDS)
+        if unknown:
+            raise ConfigError("native session settings", sorted(unknown), f"names among {sorted(FIELDS)}")
+        p = {name: settings.get(name, ESTIMATOR_BY_NAME[name].default) for name in FIELDS}
         self.core = core
-        st = Settings(ensemble_size, VARIANTS[variant], int(model_error), int(center_perturbations), noise_variance_cp,
-                      inflation, initial_bias, initial_variance, process_noise_variance, seed)
+        st = Settings(**{FIELDS[name]: _c_value(name, v) for name, v in p.items()})
+        ensemble_size = p["ensemble_size"]
         err = C.create_string_buffer(256)
         self._p = core.lib.lgn_session_new(C.byref(st), err, 256)
         if not self._p:
@@ -159,5 +203,13 @@ class Session:
         out["Cp"] = (np.array(s.cp_mean[:]), np.array(s.cp_std[:]))
         out["xi"] = (np.array(s.xi_mean[:n]), np.array(s.xi_std[:n]))
         out.update(spread=s.spread, innovation_rms=s.innovation_rms, n_assimilated=s.n_assimilated,
-                   gramian_rank=s.gramian_rank, cycle=s.k)
+                   gramian_rank=s.gramian_rank, cycle=s.k, n_rejected=s.n_rejected + s.n_stuck, n_stuck=s.n_stuck,
+                   rejected_total=s.rejected_total, ensemble_status=s.status, prior_inflation=s.prior_inflation,
+                   collapsed_cycles=s.collapsed_cycles)
         return out
+
+    @property
+    def messages(self) -> list[str]:
+        """This cycle's warnings (what the FMU logs with fmi2Warning)."""
+        s = self.s
+        return [s.messages[i].value.decode() for i in range(s.n_messages)]

@@ -1,8 +1,9 @@
 """The native estimator FMU's variables: the rows of the estimator's signal table
 (:data:`latentgust_contract.signals.ESTIMATOR`: type, causality, unit, description, default) that
 the C unit implements, plus its own ``gramian_rank``; each with a value reference. Its model
-description and its C value references (``lgn_vars.h``) are both generated from :func:`variables`
-(``estimator_fmu.native.codegen``). Pressure only: no slices, PIV, vorticity files or model path
+description and its C value references, parameter start values and string choices (``lgn_vars.h``)
+are all generated from :func:`variables` (``estimator_fmu.native.codegen``): nothing of the table
+is re-typed in C. Pressure only: no slices, PIV, vorticity files or model path
 (the model is compiled in). ``Cp[i]`` start as NaN (missing) here.
 """
 
@@ -18,6 +19,9 @@ ROWS = {"ensemble_size": (1, "ENSEMBLE_SIZE"), "seed": (2, "SEED"), "variant": (
         "model_error": (1, "MODEL_ERROR"), "center_perturbations": (2, "CENTER_PERTURBATIONS"),
         "noise_variance_cp": (1, "NOISE_VARIANCE_CP"), "process_noise_variance": (2, "PROCESS_NOISE_VARIANCE"),
         "inflation": (3, "INFLATION"), "initial_bias": (4, "INITIAL_BIAS"), "initial_variance": (5, "INITIAL_VARIANCE"),
+        "innovation_gate": (6, "INNOVATION_GATE"), "collapse_fraction": (7, "COLLAPSE_FRACTION"),
+        "inflation_variance": (8, "INFLATION_VARIANCE"), "stuck_cycles": (3, "STUCK_CYCLES"),
+        "predictive_error": (3, "PREDICTIVE_ERROR"), "adaptive_inflation": (2, "ADAPTIVE_INFLATION"),
         "model_dt": (10, "MODEL_DT"), "latent_dim": (10, "LATENT_DIM"), "n_slices": (11, "N_SLICES"),
         "card_digest": (10, "CARD_DIGEST"), "card_summary": (11, "CARD_SUMMARY"),
         "Cp": (100, "CP_IN"),
@@ -26,7 +30,8 @@ ROWS = {"ensemble_size": (1, "ENSEMBLE_SIZE"), "seed": (2, "SEED"), "variant": (
         "alpha_dot_mean": (26, "LOAD_MEAN_3"), "alpha_dot_std": (27, "LOAD_STD_3"),
         "Cp_mean": (200, "CP_MEAN"), "Cp_std": (300, "CP_STD"), "xi_mean": (400, "XI_MEAN"), "xi_std": (500, "XI_STD"),
         "innovation_rms": (30, "INNOVATION_RMS"), "spread": (31, "SPREAD"), "n_assimilated": (30, "N_ASSIMILATED"),
-        "cycle": (31, "CYCLE")}
+        "cycle": (31, "CYCLE"), "n_rejected": (33, "N_REJECTED"), "rejected_total": (34, "REJECTED_TOTAL"),
+        "ensemble_status": (35, "ENSEMBLE_STATUS"), "prior_inflation": (32, "PRIOR_INFLATION")}
 
 
 @dataclass(frozen=True)
@@ -40,6 +45,7 @@ class Var:
     description: str
     start: str | None = None
     unit: str | None = None
+    choices: tuple[str, ...] | None = None  # String parameters: the allowed values (the table's)
 
     @property
     def initial(self) -> str | None:
@@ -73,7 +79,7 @@ def variables() -> list[Var]:
                 desc = "number of vorticity slices assimilated (0: the native estimator is pressure only)"
             out.append(Var(full, vr + i, s.type, s.causality, s.variability, macro, desc,
                            None if s.causality == "calculatedParameter" else _start(default, s.type),
-                           s.unit if s.type == "Real" else None))
+                           s.unit if s.type == "Real" else None, s.choices))
     out.append(Var("gramian_rank", 32, "Integer", "output", "discrete", "VR_GRAMIAN_RANK", "rank at 99 % energy of "
                    "the one-step observability Gramian through the sensors used this cycle (the pressure head's "
                    "Jacobian at the forecast ensemble; 0 when none)", "0"))

@@ -26,7 +26,9 @@ from .conftest import ROOT, TINY
 
 ID = "LatentGustEstimatorC"
 H = json.loads((TINY / "card.json").read_text())["forecast"]["dt"]
-OUT = ["C_L_mean", "C_L_std", "alpha_mean", "Cp_mean[3]", "Cp_std[5]", "xi_mean[2]", "spread", "innovation_rms"]
+OUT = ["C_L_mean", "C_L_std", "alpha_mean", "Cp_mean[3]", "Cp_std[5]", "xi_mean[2]", "spread", "innovation_rms",
+       "prior_inflation"]
+INT_OUT = ["n_assimilated", "cycle", "gramian_rank", "n_rejected", "rejected_total", "ensemble_status"]
 
 
 @pytest.fixture(scope="module")
@@ -114,20 +116,58 @@ def _fmpy_run(fmu, n, params):
         for k in range(n):
             e.set({f"Cp[{i + 1}]": v for i, v in enumerate(_cp(k))})
             e.do_step(k * H, H)
-            rows.append([*e.real(OUT), *e.integer(["n_assimilated", "cycle", "gramian_rank"])])
+            rows.append([*e.real(OUT), *e.integer(INT_OUT)])
     return np.array(rows)
 
 
-def test_fmpy_run_equals_the_c_session(fmu, core_for):
-    got = _fmpy_run(fmu, 4, {"ensemble_size": 24, "seed": 3, "variant": "auto"})
-    s = core_for(TINY).session(ensemble_size=24, seed=3)
+@pytest.mark.parametrize("params", [{}, {"adaptive_inflation": "enkf_n", "predictive_error": False}],
+                         ids=["defaults", "enkf-n"])
+def test_fmpy_run_equals_the_c_session(fmu, core_for, params):
+    got = _fmpy_run(fmu, 4, {"ensemble_size": 24, "seed": 3, "variant": "auto", **params})
+    s = core_for(TINY).session(ensemble_size=24, seed=3, **params)
     for k in range(4):
         s.step(_cp(k))
         o = s.outputs()
         ref = [*o["C_L"], o["alpha"][0], o["Cp"][0][2], o["Cp"][1][4], o["xi"][0][1], o["spread"],
-               o["innovation_rms"], o["n_assimilated"], o["cycle"], o["gramian_rank"]]
+               o["innovation_rms"], o["prior_inflation"], *(o[n] for n in INT_OUT)]
         np.testing.assert_allclose(got[k], ref, rtol=1e-13, atol=0)
-    assert list(got[:, -3]) == [11, 11, 9, 11] and list(got[:, -2]) == [1, 2, 3, 4]
+    assert list(got[:, -6]) == [11, 11, 9, 11] and list(got[:, -5]) == [1, 2, 3, 4]
+    assert (got[:, OUT.index("prior_inflation")] != 1.0).all() == bool(params)
+
+
+def _raw_run(fmu, ys, params=None):
+    """(status of fmi2DoStep, n_rejected, rejected_total, ensemble_status, messages) per cycle."""
+    rows = []
+    with FMU(fmu, "health") as e:
+        e.initialize({"ensemble_size": 24, "seed": 3, **(params or {})})
+        for k, y in enumerate(ys):
+            e.set({f"Cp[{i + 1}]": float(v) for i, v in enumerate(y)})
+            before = len(e.messages)
+            status = e.fmu.fmi2DoStep(e.fmu.component, k * H, H, 1)  # the raw status (FMU.do_step raises > warning)
+            rows.append((status, *e.integer(["n_rejected", "rejected_total", "ensemble_status"]), e.messages[before:]))
+    return rows
+
+
+def test_a_bad_reading_is_dropped_with_a_warning(fmu):
+    """Issue 25's row on the native unit: one Cp = 1e6 is rejected by the gate (fmi2Warning, the reason
+    logged, n_rejected 1), then every cycle is fmi2OK again."""
+    ys = [_cp(k) for k in range(6)]
+    ys[3][2] = 1e6
+    rows = _raw_run(fmu, ys)
+    assert [r[0] for r in rows] == [0, 0, 0, 1, 0, 0]
+    assert [r[1:4] for r in rows] == [(0, 0, 0)] * 3 + [(1, 1, 0)] + [(0, 1, 0)] * 2
+    assert any("rejected by the innovation gate" in m for m in rows[3][4])
+
+
+def test_stuck_sensors_and_a_collapse_are_warnings(fmu):
+    """The same readings for 12 cycles: from the 10th all 11 sensors count as stuck (fmi2Warning, the
+    reason logged); a collapse floor above the spread flags every cycle (ensemble_status 1)."""
+    ys = [_cp(0)] * 12
+    rows = _raw_run(fmu, ys)
+    assert [r[0] for r in rows] == [0] * 9 + [1] * 3 and [r[1] for r in rows] == [0] * 9 + [11] * 3
+    assert all("stuck" in r[4][0] for r in rows[9:]) and rows[-1][2] == 0  # stuck is not counted by the gate
+    rows = _raw_run(fmu, ys[:2], {"collapse_fraction": 1e3, "stuck_cycles": 0})
+    assert [(r[0], r[3]) for r in rows] == [(1, 1), (1, 1)] and "ensemble collapsed" in rows[0][4][0]
 
 
 def test_state_table_and_named_errors(fmu):
@@ -147,6 +187,9 @@ def test_state_table_and_named_errors(fmu):
     with FMU(fmu, "bad") as e:
         with pytest.raises(FMUCallError, match="variant: got 'kalman'"):
             e.initialize({"variant": "kalman"})
+    with FMU(fmu, "bad") as e:
+        with pytest.raises(FMUCallError, match="adaptive_inflation: got 'anderson', expected one of 'none', 'enkf_n'"):
+            e.initialize({"adaptive_inflation": "anderson"})
 
 
 @pytest.fixture(scope="module")

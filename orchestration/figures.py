@@ -140,7 +140,6 @@ def health(res: CosimResult) -> dict:
     """Run-level health: readings dropped (gate, stuck), cycles with a collapsed ensemble."""
     e = res.estimate
     rej = np.asarray(e.get("n_rejected", [0]), int)
-    rej = rej[rej >= 0]  # −1: a unit without the gate (the native estimator)
     col = np.asarray(e.get("ensemble_status", [0]), int)
     return {"readings_rejected": int(rej.sum()), "cycles_with_rejections": int(np.count_nonzero(rej)),
             "cycles_collapsed": int(np.count_nonzero(col == 1)),

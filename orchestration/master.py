@@ -45,6 +45,8 @@ from .slices import check_slices, estimator_parameter, resolve, solver_slice_x, 
 __all__ = ["CP", "CP_EST", "EST", "HEALTH", "LOADS", "N_SENSORS", "CosimCase", "CosimResult", "PivSensor", "errors",
            "run", "solver_parameters", "check_against_card"]
 LOADS = list(LOADS)
+#: the estimator's integer health outputs the record takes (the Python and the native unit both have them)
+HEALTH_COUNTS = ["n_assimilated", "n_rejected", "ensemble_status"]
 
 
 class Plant(Protocol):
@@ -281,8 +283,6 @@ class _Link:
         self.ny, self.ks = int(card.crop_ny), len(slice_xs)
         self.solver_slice_names = variable_names(solver_slices, self.ny)
         self.est_slice_names = variable_names(range(1, self.ks + 1), self.ny)
-        # health outputs; the native estimator has no gate or collapse check yet: its runs record −1 (unknown)
-        self.health_names = ["n_assimilated", *(n for n in ("n_rejected", "ensemble_status") if n in est.vars)]
 
     def set_estimator_inputs(self, obs, pressure: bool) -> None:
         self.est.set(dict(zip(CP, obs.cp if pressure else np.full(N_SENSORS, np.nan), strict=True)))
@@ -298,8 +298,7 @@ class _Link:
         e = dict(zip(EST + HEALTH, self.est.real(EST + HEALTH), strict=True))
         cpe = self.est.real(CP_EST)
         e["Cp_mean"], e["Cp_std"] = cpe[:N_SENSORS], cpe[N_SENSORS:]
-        values = dict(zip(self.health_names, self.est.integer(self.health_names), strict=True))
-        e.update({n: int(values.get(n, -1)) for n in ("n_assimilated", "n_rejected", "ensemble_status")})
+        e.update({n: int(v) for n, v in zip(HEALTH_COUNTS, self.est.integer(HEALTH_COUNTS), strict=True)})
         return e
 
 

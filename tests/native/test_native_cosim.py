@@ -35,6 +35,8 @@ def test_master_runs_the_native_estimator(units):
     res = run(units["solver"], units["native"], case, model_path=TINY)
     assert len(res.t) == 5 and np.all(np.isfinite(res.estimate["C_L_mean"]))
     assert np.all(res.estimate["C_L_std"][1:] > 0) and list(res.estimate["n_assimilated"][1:]) == [11] * 4
+    # the health outputs are the unit's own, as for the Python estimator (no −1 "unknown")
+    assert list(res.estimate["n_rejected"]) == [0] * 5 and set(res.estimate["ensemble_status"]) <= {0, 1}
 
 
 def test_master_refuses_a_native_fmu_of_another_model(units):

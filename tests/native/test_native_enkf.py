@@ -166,12 +166,14 @@ def _python_health(py):
     (TINY, {"collapse_fraction": 0.5}),
     (TINY, {"collapse_fraction": 0.5, "noise_variance_cp": 1e-5, "model_error": False}),  # the latent floor
     (TINY, {"predictive_error": False, "innovation_gate": 0.0}),
-    (SHIPPED, {}), (SHIPPED, {"adaptive_inflation": "enkf_n", "process_noise_variance": 1e-3})],
+    (SHIPPED, {}), (SHIPPED, {"adaptive_inflation": "enkf_n", "process_noise_variance": 1e-3}), ("pod", {})],
     ids=["tiny", "tiny-es-centred", "tiny-innovation", "tiny-enkf-n", "tiny-collapse", "tiny-latent-collapse",
-         "tiny-no-sigma-no-gate", "shipped", "shipped-enkf-n"])
-def test_session_equals_online_estimator(core_for, folder, kw):
-    """At the Python defaults (gate 100, stuck after 10 cycles, predictive σ) and variations: every
-    output and health count equal after each of 13 cycles."""
+         "tiny-no-sigma-no-gate", "shipped", "shipped-enkf-n", "pod"])
+def test_session_equals_online_estimator(core_for, folder, kw, request):
+    """At the Python defaults (gate 100, stuck after 10 cycles, predictive σ) and variations, and on a
+    POD-family artifact (``conftest.write_pod_model``): every output and health count equal after
+    each of 13 cycles."""
+    folder = request.getfixturevalue("pod_model") if folder == "pod" else folder
     core, model = core_for(folder), load_model(folder)
     M, seed, K = 30, 11, 13
     settings = EstimatorSettings(ensemble_size=M, seed=seed, inflation=1.02,

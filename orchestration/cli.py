@@ -193,7 +193,23 @@ def make_parser() -> argparse.ArgumentParser:
     from .experiments.cli import add_subparser as add_experiments  # the paper's experiments
 
     add_experiments(sub)
+    _add_fmu(sub)
     return parser
+
+
+def _add_fmu(sub) -> None:
+    """``latentgust fmu build``: the FMUs (and, with --model, the native estimator and the SSP) into --out."""
+    from .fmubuild.build import add_arguments, run
+
+    p = sub.add_parser("fmu", help="build the FMUs (solver, estimator, sensor; with --model the native estimator "
+                                   "and the SSP)")
+    fsub = p.add_subparsers(dest="fmu_command", required=True)
+    b = fsub.add_parser("build", help="build the FMUs into --out (default build/), bundling --model DIR",
+                        description="Build LatentGustSolver.fmu, LatentGustEstimator.fmu and the sensor FMU; with "
+                                    "--model DIR the estimator bundles that model and LatentGustEstimatorC.fmu "
+                                    "(C, the model compiled in) and LatentGust.ssp are built too.")
+    add_arguments(b)
+    b.set_defaults(func=run, prog="latentgust fmu build")
 
 
 def main(argv: list[str] | None = None) -> int:

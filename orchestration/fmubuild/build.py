@@ -15,7 +15,8 @@ four fixes to what pythonfmu writes:
 3. ``<InitialUnknowns>`` lists the calculated parameters (FMI 2.0 §2.2.8);
 4. a non-finite Real ``start`` is spelled as XML Schema's ``NaN``/``INF``/``-INF``.
 
-Usage: ``python -m orchestration.fmubuild [--out build] [--model models/latentgust-cpu-v2]``.
+Usage: ``python -m orchestration.fmubuild [--out build] [--model DIR] [--only …]``, or the same options as
+``latentgust fmu build``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
+
+from latentgust_contract.card import SHIPPED_MODEL
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIM = Path(__file__).with_name("fmi2_shim.c")
@@ -210,17 +213,31 @@ def build_all(out_dir: Path, model: Path | None) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from orchestration.sensor_fmu.build import SensorBuildError, build_sensor_fmu
-    from orchestration.ssp import SSPError
-
     ap = argparse.ArgumentParser(prog="python -m orchestration.fmubuild", description=__doc__.split("\n\n")[0])
+    add_arguments(ap)
+    return run(ap.parse_args(argv))
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The build's options (``python -m orchestration.fmubuild`` and ``latentgust fmu build``)."""
     ap.add_argument("--out", type=Path, default=ROOT / "build")
     ap.add_argument("--model", type=Path, default=None,
                     help="model artifact bundled into the estimator FMU (default: none; the FMU then needs "
                          "its model_path parameter)")
     ap.add_argument("--only", choices=["solver", "estimator", "sensor", "native"],
                     help="build one FMU (native: LatentGustEstimatorC, C; needs --model and is built with it)")
-    args = ap.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build what ``args`` (of :func:`add_arguments`) asks for; a build error is one line, exit 2."""
+    from orchestration.sensor_fmu.build import SensorBuildError, build_sensor_fmu
+    from orchestration.ssp import SSPError
+
+    prog = getattr(args, "prog", "fmubuild")
+    if args.model is not None and not (Path(args.model) / "card.json").is_file():  # before any build
+        print(f"{prog}: error: --model: got {str(args.model)!r}, expected a model folder with card.json and "
+              f"weights.safetensors (e.g. {SHIPPED_MODEL})", file=sys.stderr)
+        return 2
     specs = {"solver": SOLVER, "estimator": ESTIMATOR}
     built = {}
     try:
@@ -247,6 +264,6 @@ def main(argv: list[str] | None = None) -> int:
 
             print(f"built {build_ssp(args.out / 'LatentGust.ssp', built, CosimCase())} (the Fig. 5 case)")
     except (BuildError, SensorBuildError, SSPError) as err:
-        print(f"fmubuild: error: {err}", file=sys.stderr)
+        print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -149,3 +149,21 @@ def test_cl_error_of_a_run_too_short_for_a_range_is_not_a_percentage():
     res = SimpleNamespace(t=0.024 * np.arange(n), case=SimpleNamespace(t0=0.5), truth=truth, estimate=est,
                           true_fields=[], est_fields=[])
     assert range_text(errors(res)).endswith("% of its range")
+
+
+def test_fmu_build_refuses_a_missing_model_before_building_anything(tmp_path, capsys):
+    out = tmp_path / "fmus"
+    assert main(["fmu", "build", "--model", str(tmp_path / "no-model"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("latentgust fmu build: error: --model: got ") and "card.json" in err, err
+    assert "\n" not in err and not out.exists()  # nothing built, no folder made
+
+
+def test_fmu_build_builds_what_it_is_asked_for(tmp_path, capsys):
+    """The same build as ``python -m orchestration.fmubuild``: here the solver FMU alone."""
+    from fmpy import read_model_description
+
+    assert main(["fmu", "build", "--only", "solver", "--out", str(tmp_path)]) == 0
+    fmu = tmp_path / "LatentGustSolver.fmu"
+    assert f"built {fmu}" in capsys.readouterr().out
+    assert read_model_description(str(fmu)).coSimulation.modelIdentifier == "LatentGustSolver"

@@ -207,7 +207,7 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
         if sensor_path is not None:  # the pressure sensors as the native unit (orchestration/sensor_fmu/)
             unit = SensorUnit(sensor_path, case, card, h)
         sensors = SensorChain.build(case, card, len(slice_xs), files["piv"], pressure=unit)
-        rec = _Record(case, card, digest, h, link, files, recorder)
+        rec = _Record(case, card, digest, h, link, files, recorder, _mean_field(est, model_path, card))
         if recorder is not None:
             recorder.begin({"case": case.to_dict(), "card_digest": digest, "card": card.to_dict(), "dt": h,
                             "slice_x": list(slice_xs), "piv": case.piv})
@@ -305,9 +305,9 @@ class _Link:
 class _Record:
     """The in-memory record of a run (rows, snapshots, slices), and the recorder it feeds."""
 
-    def __init__(self, case, card, digest, h, link, files, recorder):
+    def __init__(self, case, card, digest, h, link, files, recorder, mean_field=None):
         self.case, self.card, self.digest, self.h, self.link, self.files = case, card, digest, h, link, files
-        self.recorder = recorder
+        self.recorder, self.mean_field = recorder, mean_field
         self.t, self.truth, self.readings, self.est, self.slice_rows = [], [], [], [], []
         self.fields_t, self.true, self.est_f, self.std = [], [], [], []
 
@@ -327,8 +327,9 @@ class _Record:
         snap = None
         f = self.files
         if k % self.case.field_every == 0 and Path(f["crop"]).exists():  # both FMUs write at k = 0 too
-            snap = (np.load(f["crop"]) if obs.crop is None else obs.crop,
-                    np.load(f["estimate"]) if Path(f["estimate"]).exists() else None)
+            est_field = (np.load(f["estimate"]) if Path(f["estimate"]).exists()
+                         else self.mean_field() if self.mean_field is not None else None)
+            snap = (np.load(f["crop"]) if obs.crop is None else obs.crop, est_field)
             std = np.load(f["std"]) if f["std"] and Path(f["std"]).exists() else None
             self.fields_t.append(t)
             self.true.append(snap[0])
@@ -351,6 +352,21 @@ class _Record:
             res.slice_truth = np.array([r[0] for r in self.slice_rows])
             res.slice_readings = np.array([r[1] for r in self.slice_rows])
         return res
+
+
+def _mean_field(est: FMU, model_path, card: CardSummary):
+    """For an estimator that writes no field (the native unit: no ``vorticity_file``), the field the
+    Python unit writes — the decoder at the ensemble-mean latent state — from its ``xi_mean`` outputs
+    and the model at ``model_path`` (the one it was built for, :func:`check_compiled_model`); None
+    when the unit writes its own or no model is given."""
+    if "vorticity_file" in est.vars or model_path is None:
+        return None
+    from estimator_fmu.artifact import load_model
+    from estimator_fmu.fmu.session import decoded_vorticity
+
+    model = load_model(model_path)
+    names = [f"xi_mean[{i}]" for i in range(1, model.n + 1)]
+    return lambda: decoded_vorticity(model, np.asarray(est.real(names), np.float64))
 
 
 def _stack(a):

@@ -261,11 +261,7 @@ class OnlineEstimator:
 
     def vorticity_mean(self) -> np.ndarray:
         """Decoded vorticity of the ensemble-mean latent state, physical units, (ny, nx) float32."""
-        import torch
-
-        with torch.no_grad():
-            w = self.model.decoder(torch.as_tensor(self.E.mean(axis=0)[None], dtype=torch.float32))
-        return np.asarray(self.model.denormalise("vorticity", w[0, 0].numpy()), np.float32)
+        return decoded_vorticity(self.model, self.E.mean(axis=0))
 
     def vorticity_std(self, chunk: int = 50) -> np.ndarray:
         """Ensemble standard deviation (ddof 1) of the decoded vorticity of every member, physical
@@ -276,6 +272,16 @@ class OnlineEstimator:
             w = torch.cat([self.model.decoder(torch.as_tensor(self.E[a:a + chunk], dtype=torch.float32))[:, 0]
                            for a in range(0, self.E.shape[0], chunk)]).double().numpy()
         return np.asarray(self.model.denormalise_spread("vorticity", w.std(axis=0, ddof=1)), np.float32)
+
+
+def decoded_vorticity(model, xi: np.ndarray) -> np.ndarray:
+    """The decoder at one latent state ``xi`` (n,), physical units, (ny, nx) float32: the estimator's
+    field (at the ensemble mean), also what the master draws for a unit that writes no field."""
+    import torch
+
+    with torch.no_grad():
+        w = model.decoder(torch.as_tensor(np.asarray(xi)[None], dtype=torch.float32))
+    return np.asarray(model.denormalise("vorticity", w[0, 0].numpy()), np.float32)
 
 
 class _SameEnsemble:

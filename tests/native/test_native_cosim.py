@@ -46,3 +46,11 @@ def test_master_refuses_a_native_fmu_of_another_model(units):
     with pytest.raises(CosimError, match="pressure only"):
         run(units["solver"], units["native"], CosimCase(t_final=2 * H, start="rest", substeps=4, ensemble_size=20,
                                                         slices=1), model_path=TINY)
+
+
+def test_the_native_runs_field_is_the_decoded_mean_latent_state(units):
+    """The native unit writes no field: the master decodes its ξ̄ (xi_mean) as the Python unit does."""
+    case = CosimCase(t_final=4 * H, start="rest", substeps=4, ensemble_size=20, field_every=2)
+    res = run(units["solver"], units["native"], case, model_path=TINY)
+    assert res.est_fields.shape == res.true_fields.shape and res.est_fields.shape[0] == 3
+    assert np.all(np.isfinite(res.est_fields)) and np.ptp(res.est_fields[-1]) > 0

@@ -143,6 +143,8 @@ class MotionConfig:
         if self.kind is MotionKind.RAMP:
             _require(0 < self.K <= 5.0, "motion.K", self.K, "a pitch rate K in (0, 5]")
             _require(self.a_s > 0, "motion.a_s", self.a_s, "a positive smoothing parameter")
+            _require(self.t_ramp >= 0, "motion.t_ramp", self.t_ramp,
+                     "a ramp start ≥ 0 (the run starts from the steady state at α₀ at t = 0)")
             _require(
                 abs(self.alpha0 + self.delta_alpha) <= math.pi / 2,
                 "motion.delta_alpha",

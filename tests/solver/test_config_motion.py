@@ -21,6 +21,7 @@ from solver_fmu.motion import Motion, pose
         (lambda: SolverConfig(gust=GustConfig(sigma_x=-0.1)), "gust.sigma_x"),
         (lambda: MotionConfig(kind="table", table_t=(0, 1, 0.5), table_alpha=(0, 0.1, 0.2)), "motion.table_t"),
         (lambda: MotionConfig(K=-1.0), "motion.K"),
+        (lambda: MotionConfig(t_ramp=-1.0), "motion.t_ramp"),  # the ramp under way before the run starts
         (lambda: SolverConfig(crop=(-3, 3, -1, 1)), "crop"),
         (lambda: SolverConfig(t_final=float("nan")), "t_final"),
         (lambda: BodyConfig(size=0.0), "body.size"),

@@ -203,7 +203,7 @@ def _add_fmu(sub) -> None:
 
     p = sub.add_parser("fmu", help="build the FMUs (solver, estimator, sensor; with --model the native estimator "
                                    "and the SSP)")
-    fsub = p.add_subparsers(dest="fmu_command", required=True)
+    fsub = p.add_subparsers(dest="fmu_command", required=True, help="build: the FMUs into a folder")
     b = fsub.add_parser("build", help="build the FMUs into --out (default build/), bundling --model DIR",
                         description="Build LatentGustSolver.fmu, LatentGustEstimator.fmu and the sensor FMU; with "
                                     "--model DIR the estimator bundles that model and LatentGustEstimatorC.fmu "

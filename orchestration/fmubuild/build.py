@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The build's options (``python -m orchestration.fmubuild`` and ``latentgust fmu build``)."""
-    ap.add_argument("--out", type=Path, default=ROOT / "build")
+    ap.add_argument("--out", type=Path, default=ROOT / "build", help="folder the FMUs are written to (default: build/)")
     ap.add_argument("--model", type=Path, default=None,
                     help="model artifact bundled into the estimator FMU (default: none; the FMU then needs "
                          "its model_path parameter)")

@@ -6,7 +6,7 @@ STAMP    := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 
-.PHONY: setup run fmus precursor figures test test-slow bench data data-fixed train train-v3 train-fixed lint clean
+.PHONY: setup run fmus precursor figures test test-slow bench bench-pyshred data data-fixed train train-v3 train-fixed lint clean
 
 #: the shipped model `make run` co-simulates with (`make train` writes it)
 MODEL    ?= models/latentgust-cpu-v2
@@ -57,6 +57,10 @@ test-slow: setup
 
 bench: setup
 	$(BIN)/python -m bench.run --out results/bench.json
+
+# optional: the PySHRED reference of issue 24 (its own venv .venv-pyshred: pyshred needs numpy < 2)
+bench-pyshred: setup
+	bash bench/pyshred_reference.sh
 
 data: setup
 	$(BIN)/latentgust dataset --preset paper --out data/paper

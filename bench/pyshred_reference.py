@@ -284,6 +284,8 @@ def train(arrays: Path, out: Path, lags: int, modes: int, epochs: int, batch_siz
                                           "weights of the last epoch"},
            "data": meta, "validation_mse_curve": [float(v) for v in val_curve]}
     sc, vt = dm._preSVD_scaler_registry["vorticity"], dm._Vt_registry["vorticity"]
+    basis = sc.scale_[:, None] * vt.T.astype(np.float64)  # (nodes, modes): the field's modes, physical units
+    lift = np.linalg.pinv(basis)  # least squares onto their span
     t0 = time.perf_counter()
     for split in ("validation", "test"):
         cids = [ids[i] for i in idx[split]]
@@ -296,11 +298,20 @@ def train(arrays: Path, out: Path, lags: int, modes: int, epochs: int, batch_siz
         # ε once every snapshot's window holds `lags` readings (no zero padding)
         m["epsilon_mean_window_filled"] = float(np.mean(np.concatenate(
             [field_error(field[i][lags - 1:], w_hat[k][lags - 1:]) for k, i in enumerate(idx[split])])))
-        # the compression's floor: the truth through pyshred's scaler and SVD basis alone, ε as above
-        proj = {c: sc.inverse_transform((sc.transform(field[i].reshape(T, -1)) @ vt.T) @ vt).reshape((T,) + grid)
-                for c, i in zip(cids, idx[split], strict=True)}
-        m["epsilon_svd_floor"] = float(np.mean([field_error(field[i], proj[c]).mean()
+        # the compression's floors, ε as above. SHRED's target is the truth through pyshred's
+        # per-node StandardScaler and SVD basis: the best its decoder can learn. The span of the
+        # basis itself (least squares in physical units) is lower; nodes whose training variance
+        # is float noise make the first floor blow up on cases that have vorticity there.
+        floor = {c: sc.inverse_transform((sc.transform(field[i].reshape(T, -1)) @ vt.T) @ vt)
+                 for c, i in zip(cids, idx[split], strict=True)}
+        m["epsilon_svd_floor"] = float(np.mean([field_error(field[i], floor[c]).mean()
                                                 for c, i in zip(cids, idx[split], strict=True)]))
+        m["epsilon_svd_floor_per_case"] = {c: float(field_error(field[i], floor[c]).mean())
+                                           for c, i in zip(cids, idx[split], strict=True)}
+        span = {c: sc.mean_ + (field[i].reshape(T, -1) - sc.mean_) @ lift.T @ basis.T
+                for c, i in zip(cids, idx[split], strict=True)}
+        m["epsilon_basis_span_floor"] = float(np.mean([field_error(field[i], span[c]).mean()
+                                                       for c, i in zip(cids, idx[split], strict=True)]))
         res[split] = m
     timing["evaluate_s"] = time.perf_counter() - t0
     # decode time: `members` latent vectors → the field on the crop (MLP, scalers, SVD lift), best of 5
@@ -342,7 +353,8 @@ def summary(res: dict, card: dict | None = None) -> str:
                      f"{1000 * t['decode_s']:.0f} ms"))
     if card is not None:
         tt = sum(card["training"]["time_s"].values())
-        lines.append(row(card["name"], card["metrics"]["test"], f"{tt / 60:.0f} min", "—"))
+        lines.append(row(f"{card['name']} (card metrics.test: encoder on the true field)", card["metrics"]["test"],
+                         f"{tt / 60:.0f} min", "—"))
     return "\n".join(lines)
 
 

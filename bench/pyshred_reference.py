@@ -185,6 +185,9 @@ class _DatasetCases(Mapping):
         print(f"\rread {self._n}/{len(self._ids)} cases", end="", file=sys.stderr, flush=True)
         return self._read(ds)
 
+    def __contains__(self, cid) -> bool:  # Mapping's default would read the case
+        return cid in self._ids
+
     def __iter__(self):
         return iter(self._ids)
 

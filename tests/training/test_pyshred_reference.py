@@ -51,6 +51,24 @@ def test_arrays_stack_the_cards_split_in_order():
     assert not np.array_equal(a["sensors"][i], case["cp"])  # the input is the noisy Cp
 
 
+def test_arrays_read_each_case_once():
+    """The extract step hands a lazy mapping that reads a case from the dataset on each access."""
+    from bench.pyshred_reference import _DatasetCases
+
+    coord = type("Coord", (), {})
+    ids = [c for s in SPLIT.values() for c in s]
+    ds = {c: {"x": coord(), "y": coord(), "arrays": fake_case(int(c[-4:]))} for c in ids}
+    for d in ds.values():
+        d["x"].values, d["y"].values = np.arange(5.0), np.arange(4.0)
+    reads = []
+    dsx = type("Dsx", (), {"case": staticmethod(lambda c: (reads.append(c), ds[c])[1])})()
+    cases = _DatasetCases(dsx, ids, {"x": list(range(5)), "y": list(range(4))}, lambda d: d["arrays"])
+    shred_arrays(cases, SPLIT, CP_STD)
+    assert sorted(reads) == sorted(ids)
+    with pytest.raises(SystemExit, match="case case_0003: its x coordinate"):
+        _DatasetCases(dsx, ids, {"x": [0.0, 1.0], "y": list(range(4))}, lambda d: None)["case_0003"]
+
+
 def test_noise_is_the_sensor_fmus_per_case_and_seeded():
     cp = np.zeros((40_000, 11))
     z = noisy_cp(cp, CP_STD, 1e-4, "case_0004", seed=0)

@@ -36,9 +36,10 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slices", choices=["none", "1", "3"], default="none",
                    help="vorticity slices assimilated besides the pressure: none, 1 (x = -0.3) or 3 "
                         "(x = -0.3, 0.5, 1.1); default none")
-    p.add_argument("--estimator", choices=["python", "native"], default="python",
-                   help="estimator FMU: python (LatentGustEstimator, the default) or native (LatentGustEstimatorC: "
-                        "C, pressure only, the model compiled in; docs/native-estimator.md)")
+    p.add_argument("--estimator", choices=["auto", "native", "python"], default="auto",
+                   help="estimator FMU: native (LatentGustEstimatorC: C, pressure only, the model compiled in; "
+                        "docs/native-estimator.md), python (LatentGustEstimator: also slices, PIV, the field's std) "
+                        "or auto (the default: native when it is built in --fmus and the case is pressure only)")
     add_flags(p)  # the estimator's: --ensemble, --seed, --noise-variance, --model-error, … (the signal table)
     p.add_argument("--out", type=Path, default=Path("results/run"),
                    help="output stem: STEM.mcap, STEM.png, STEM.nc (a folder: DIR/run.*); never replaces an input "
@@ -46,12 +47,25 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_cosim)
 
 
+#: the estimator FMUs by the name ``--estimator`` gives them
+ESTIMATOR_IDS = {"native": "LatentGustEstimatorC", "python": "LatentGustEstimator"}
+
+
+def pick_estimator(choice: str, case, fmus: Path) -> str:
+    """``--estimator``'s unit: 'auto' is the native one when ``fmus`` holds it and ``case`` is pressure only
+    (no slices, no PIV, no std field: what the C unit does), else the Python one."""
+    if choice != "auto":
+        return choice
+    pressure_only = case.slices in (0, ()) and case.piv == "none" and not case.field_std
+    return "native" if pressure_only and (Path(fmus) / f"{ESTIMATOR_IDS['native']}.fmu").is_file() else "python"
+
+
 def cmd_cosim(args: argparse.Namespace) -> int:
     from latentgust_contract.card import CardSummary
 
     from . import outputs
     from .errors import CosimError
-    from .figures import decoded_truth, plot_run, report_health, save_summary
+    from .figures import decoded_truth, mean_field_decoder, plot_run, report_health, save_summary
     from .master import CosimCase, errors, run
     from .outputs import output_paths, output_stem
     from .recorder import McapRecorder
@@ -61,16 +75,21 @@ def cmd_cosim(args: argparse.Namespace) -> int:
               "weights.safetensors there). Train it first (make data; make train: the CPU model goes to "
               f"{SHIPPED_MODEL}/), or pass --model PATH. No stand-in model is used.", file=sys.stderr)
         return 2
-    est_id = "LatentGustEstimatorC" if args.estimator == "native" else "LatentGustEstimator"
+    set_by_flags = dict(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
+                        dropout=args.dropout, order=args.order, slices=args.slices, **flag_values(args))
+    try:
+        case = CosimCase(**set_by_flags)
+    except CosimError as err:
+        print(f"latentgust cosim: error: {in_flags(err, set_by_flags)}", file=sys.stderr)
+        return 2
+    estimator = pick_estimator(args.estimator, case, args.fmus)
+    est_id = ESTIMATOR_IDS[estimator]
     fmus = {n: args.fmus / f"{n}.fmu" for n in ("LatentGustSolver", est_id)}
     missing = [str(p) for p in fmus.values() if not p.is_file()]
     if missing:
         print(f"latentgust cosim: error: FMU(s) {', '.join(missing)} not built: run `make fmus`", file=sys.stderr)
         return 2
-    set_by_flags = dict(K=args.K, Dy=args.Dy, sigma=args.sigma, y0=args.y0, t0=args.t0, t_final=args.t_final,
-                        dropout=args.dropout, order=args.order, slices=args.slices, **flag_values(args))
     try:
-        case = CosimCase(**set_by_flags)
         card = CardSummary.from_card(json.loads((args.model / "card.json").read_text()))
         if round(case.t_final / card.dt) < 1:
             raise CosimError(f"t_final = {case.t_final!r}: shorter than one step of the model (dt = {card.dt:g})")
@@ -88,7 +107,7 @@ def cmd_cosim(args: argparse.Namespace) -> int:
         with outputs.Interrupted() as stop, outputs.staged(paths) as tmp:  # the set moves in last
             rec = McapRecorder(tmp["mcap"])
             res = run(fmus["LatentGustSolver"], fmus[est_id], case, model_path=args.model,
-                      recorder=rec, progress=progress)
+                      recorder=rec, progress=progress, decode=mean_field_decoder(args.model))
             plot_run(res, tmp["png"], decoded_truth(res, args.model) if len(res.fields_t) else None)
             save_summary(res, tmp["nc"])
     except (CosimError, OSError, KeyboardInterrupt) as err:
@@ -101,7 +120,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     e = errors(res)
     tm = res.timings
     obs = "pressure" + (f" + {len(res.slice_x)} slice(s) at x = {list(res.slice_x)}" if res.slice_x else " only")
-    print(f"co-simulated {res.t[-1]:.3f} c/U∞ ({obs}) in {tm['steps']} steps ({tm['per_step_ms']:.0f} ms/step; "
+    print(f"co-simulated {res.t[-1]:.3f} c/U∞ ({obs}, estimator {est_id}) in {tm['steps']} steps "
+          f"({tm['per_step_ms']:.0f} ms/step; "
           f"set-up {tm['estimator_init_s'] + tm['solver_init_s']:.1f} s)")
     rel = outputs.range_text(e) + ("; goal ≤ 5 %" if math.isfinite(e["rmse_C_L_rel_range"]) else "")
     print(f"C_L RMSE {e['rmse_C_L']:.4f} ({rel}), "

@@ -103,6 +103,17 @@ def decoded_truth(res: CosimResult, model_path: str | Path) -> np.ndarray:
     return np.asarray(model.denormalise("vorticity", w), np.float32)
 
 
+def mean_field_decoder(model_path: str | Path):
+    """ξ̄ (n,) → the decoded vorticity, physical (ny, nx) float32: the Python estimator's own field
+    (decoder at the ensemble mean), for :func:`orchestration.master.run`'s ``decode`` with a unit
+    that writes no field (the native one)."""
+    from estimator_fmu.artifact import load_model
+    from estimator_fmu.fmu.session import decoded_vorticity
+
+    model = load_model(model_path)
+    return lambda xi: decoded_vorticity(model, np.asarray(xi)[:model.n])  # the FMU's outputs: 0 beyond n
+
+
 def to_dataset(res: CosimResult):
     import json
     from dataclasses import asdict

@@ -162,7 +162,7 @@ def check_compiled_model(est: FMU, digest: str, model_path) -> None:
 def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCase,
         model_path: str | Path | None = None, recorder: Recorder | None = None, workdir: str | Path | None = None,
         progress=None, *, slices=None, sensor_fmu: str | Path | None = None,
-        chain_start: str = "zeros") -> CosimResult:
+        chain_start: str = "zeros", decode=None) -> CosimResult:
     """Co-simulate ``case``; ``model_path`` None uses the model bundled in the estimator FMU.
     ``solver_fmu`` is the solver FMU's path, or a plant object with the same interface (the
     replay plant, :class:`orchestration.replay.ReplayPlant`). ``recorder`` (optional) gets
@@ -173,7 +173,8 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
     the solver FMU; ``"python"``: the Python :class:`~orchestration.sensors.SensorModel`, which a
     plant object such as the replay always uses). ``chain_start`` (``order="jacobi-chain"`` only):
     what the first step's connected inputs are — 'zeros' (fmpy.ssp) or 'initial' (the units'
-    initial outputs, as libcosim passes them)."""
+    initial outputs, as libcosim passes them). ``decode`` (ξ̄ (n,) → field (ny, nx), physical): the
+    estimated field of a unit that writes none (the native one), from its ``xi_mean`` outputs."""
     if slices is not None:
         case = replace(case, slices=slices)
     if chain_start not in ("zeros", "initial"):
@@ -207,7 +208,7 @@ def run(solver_fmu: str | Path | Plant, estimator_fmu: str | Path, case: CosimCa
         if sensor_path is not None:  # the pressure sensors as the native unit (orchestration/sensor_fmu/)
             unit = SensorUnit(sensor_path, case, card, h)
         sensors = SensorChain.build(case, card, len(slice_xs), files["piv"], pressure=unit)
-        rec = _Record(case, card, digest, h, link, files, recorder, _mean_field(est, model_path, card))
+        rec = _Record(case, card, digest, h, link, files, recorder, _mean_field(est, decode))
         if recorder is not None:
             recorder.begin({"case": case.to_dict(), "card_digest": digest, "card": card.to_dict(), "dt": h,
                             "slice_x": list(slice_xs), "piv": case.piv})
@@ -354,19 +355,16 @@ class _Record:
         return res
 
 
-def _mean_field(est: FMU, model_path, card: CardSummary):
+def _mean_field(est: FMU, decode):
     """For an estimator that writes no field (the native unit: no ``vorticity_file``), the field the
-    Python unit writes — the decoder at the ensemble-mean latent state — from its ``xi_mean`` outputs
-    and the model at ``model_path`` (the one it was built for, :func:`check_compiled_model`); None
-    when the unit writes its own or no model is given."""
-    if "vorticity_file" in est.vars or model_path is None:
+    Python unit writes — the decoder at the ensemble-mean latent state: ``decode`` (the caller's, e.g.
+    :func:`orchestration.figures.mean_field_decoder`; the master reaches the units only through FMI)
+    of the unit's ``xi_mean`` outputs (zero beyond the latent dimension). None when the unit writes
+    its own field or no ``decode`` is given."""
+    if "vorticity_file" in est.vars or decode is None:
         return None
-    from estimator_fmu.artifact import load_model
-    from estimator_fmu.fmu.session import decoded_vorticity
-
-    model = load_model(model_path)
-    names = [f"xi_mean[{i}]" for i in range(1, model.n + 1)]
-    return lambda: decoded_vorticity(model, np.asarray(est.real(names), np.float64))
+    names = [n for n in (f"xi_mean[{i}]" for i in range(1, 65)) if n in est.vars]  # 0 beyond latent_dim
+    return lambda: decode(np.asarray(est.real(names), np.float64))
 
 
 def _stack(a):

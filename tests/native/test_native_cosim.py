@@ -50,7 +50,9 @@ def test_master_refuses_a_native_fmu_of_another_model(units):
 
 def test_the_native_runs_field_is_the_decoded_mean_latent_state(units):
     """The native unit writes no field: the master decodes its ξ̄ (xi_mean) as the Python unit does."""
+    from orchestration.figures import mean_field_decoder
+
     case = CosimCase(t_final=4 * H, start="rest", substeps=4, ensemble_size=20, field_every=2)
-    res = run(units["solver"], units["native"], case, model_path=TINY)
+    res = run(units["solver"], units["native"], case, model_path=TINY, decode=mean_field_decoder(TINY))
     assert res.est_fields.shape == res.true_fields.shape and res.est_fields.shape[0] == 3
     assert np.all(np.isfinite(res.est_fields)) and np.ptp(res.est_fields[-1]) > 0

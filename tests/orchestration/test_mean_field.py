@@ -1,5 +1,6 @@
-"""The master's field for an estimator that writes none (the native unit): the decoder at the
-unit's ensemble-mean latent state, as the Python unit's ``vorticity_file`` holds it."""
+"""The master's field for an estimator that writes none (the native unit): the caller's decoder
+(``figures.mean_field_decoder``) at the unit's ensemble-mean latent state, as the Python unit's
+``vorticity_file`` holds it."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 from estimator_fmu.artifact import load_model
 from estimator_fmu.fmu.session import OnlineEstimator
 from latentgust_contract.settings import EstimatorSettings
+from orchestration.figures import mean_field_decoder
 from orchestration.master import _mean_field
 
 TINY = Path(__file__).resolve().parents[1] / "fixtures" / "model-tiny"
@@ -33,11 +35,11 @@ def test_the_field_of_a_unit_without_one_is_the_python_units_field():
     est = OnlineEstimator(model, EstimatorSettings(ensemble_size=20, seed=3))
     est.step(np.asarray(model.denormalise("cp", np.zeros(11)), float))
     xi = est.E.mean(axis=0)
-    field = _mean_field(_Unit(xi, writes_field=False), TINY, None)
+    field = _mean_field(_Unit(xi, writes_field=False), mean_field_decoder(TINY))
     np.testing.assert_array_equal(field(), est.vorticity_mean())  # the same ξ̄, the same decoder
 
 
 def test_a_unit_that_writes_its_field_or_a_run_without_a_model_gets_none():
     xi = np.zeros(4)
-    assert _mean_field(_Unit(xi, writes_field=True), TINY, None) is None
-    assert _mean_field(_Unit(xi, writes_field=False), None, None) is None
+    assert _mean_field(_Unit(xi, writes_field=True), mean_field_decoder(TINY)) is None
+    assert _mean_field(_Unit(xi, writes_field=False), None) is None

@@ -6,12 +6,12 @@ STAMP    := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 
-.PHONY: setup run fmus precursor figures test test-slow bench bench-pyshred data data-fixed train train-v3 train-fixed lint clean
+.PHONY: setup run fmus precursor figures test test-slow bench bench-pyshred data data-fixed train train-fixed lint clean
 
 #: the shipped model `make run` co-simulates with (`make train` writes it)
-MODEL    ?= models/latentgust-cpu-v2
-# kept in the shipped model's card (`note`): why its data was made and what it replaces
-TRAIN_NOTE = v2: dataset regenerated with the far-wake buffer as the solver default (docs/journal/2026-12-15-wake.md; the card's grid.wake); replaces latentgust-cpu-v1, trained on the paper domain with vorticity dropped at the edge
+MODEL    ?= models/latentgust-cpu-v3
+# kept in the shipped model's card (`note`): what changed against the model it replaces
+TRAIN_NOTE = v3: POD-DL-ROM decoder family (150 POD modes of the train split, MLPs to and from the latent), windows of 25 snapshots per step, cosine learning rate; replaces the conv decoder of latentgust-cpu-v2 (decoder floor 0.509 on the test split)
 
 setup: $(STAMP)
 
@@ -68,16 +68,10 @@ data: setup
 data-fixed: setup
 	$(BIN)/latentgust dataset --preset fixed-alpha --out data/fixed-alpha
 
-# the shipped default model (cpu config, ≤ 2 h on 2 cores); rerun the same target to resume
+# the shipped default model (the POD config cpu-v3, ≤ 2 h on 2 cores); rerun the same target to resume
 train: setup
-	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu --out models/latentgust-cpu-v2 \
-	  --note "$(TRAIN_NOTE)"
-
-# the POD candidate (docs/journal/2026-12-15-training.md); `make run MODEL=models/latentgust-cpu-v3`
-TRAIN_NOTE_V3 = v3: POD-DL-ROM decoder family (150 POD modes of the train split, MLPs to and from the latent), windows of 25 snapshots per step, cosine learning rate; replaces the conv decoder of latentgust-cpu-v2 (decoder floor 0.509 on the test split)
-train-v3: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu-v3 --out models/latentgust-cpu-v3 \
-	  --note "$(TRAIN_NOTE_V3)"
+	  --note "$(TRAIN_NOTE)"
 
 train-fixed: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/fixed-alpha --config fixed-alpha --out models/latentgust-fixed-alpha-v1

@@ -1,7 +1,7 @@
 """Trained-model artifacts (``docs/artifact-contract``): a folder with ``card.json`` and
 ``weights.safetensors``.
 
-    model = load_model("models/latentgust-cpu-v2")   # validated; torch modules in eval mode
+    model = load_model("models/latentgust-cpu-v3")   # validated; torch modules in eval mode
     xi = model.encoder(omega_n, kin_n)                # (B, 1, ny, nx), (B, 2) → (B, n)
     omega_n = model.decoder(xi); loads_n = model.loads(xi); xi_next = model.forecast(xi)
     cp = model.denormalise("cp", loads_n[:, LOADS_OUTPUTS["cp"]])

@@ -20,7 +20,7 @@ from .geometry import naca0012_outline
 SCHEMA_VERSION = 1
 #: the shipped model every default run uses (relative to the repository root; the Makefile's MODEL
 #: names the same folder, a test keeps the two equal)
-SHIPPED_MODEL = "models/latentgust-cpu-v2"
+SHIPPED_MODEL = "models/latentgust-cpu-v3"
 #: top-level card keys; each must be present
 CARD_KEYS = ("schema_version", "name", "created", "software_version", "config", "architecture",
              "dataset", "split", "grid", "normalisation", "forecast", "process_noise",

@@ -77,7 +77,7 @@ def test_digests_of_stored_configs_are_unchanged(case, digest):
 
 
 # Plan digests as the dataset factory recorded them before versions: data/paper/index.json's
-# plan_digest is 54166f12cb3c4cc6 (the dataset of models/latentgust-cpu-v2); the fixture model's
+# plan_digest is 54166f12cb3c4cc6 (the dataset of models/latentgust-cpu-v2 and -v3); the fixture model's
 # synthetic small-preset dataset (8 cases) 2d91a02924597a97.
 PLAN_DIGESTS = {("paper", 100): "54166f12cb3c4cc6", ("small", 8): "2d91a02924597a97"}
 

@@ -9,7 +9,7 @@ as it adds ``cp_variance`` to the sensor noise in Σ_y. On the shipped v2 the en
 smaller than the filter's unexplained error (docs/estimator-verification.md), so its card holds the
 filter residual, with the encoded-truth values beside it (``loads_variance_encoded``).
 
-``python -m training.train.calibration --model models/latentgust-cpu-v2 [--data DIR] [--write]``
+``python -m training.train.calibration --model models/latentgust-cpu-v3 [--data DIR] [--write]``
 measures it on the card's ``split.validation`` and (``--write``) stores it in the card's
 ``observation_error`` block, beside ``cp_variance``.
 """

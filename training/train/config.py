@@ -208,7 +208,7 @@ CONFIGS: dict[str, TrainConfig] = {
     ),
     # Issue 24: the POD variant with windows of 25 snapshots and a cosine schedule.
     "pod": _pod_config("pod", 400, ""),
-    # The v3 candidate (issue 24): the pod config at full budget (`make train-v3`, ≈ 1 h on 2 cores).
+    # The shipped model (models/latentgust-cpu-v3, `make train`): the pod config at full budget, ≈ 45 min on 2 cores.
     "cpu-v3": _pod_config("cpu-v3", 1000, ", best validation epoch kept"),
     # Unit tests: seconds on a small grid.
     "tiny": TrainConfig(

@@ -1,7 +1,7 @@
 """The whole training run: data → autoencoder → forecast → Q → metrics → model folder.
 
     from training.train import pipeline
-    pipeline.train("data/paper", "cpu", "models/latentgust-cpu-v2")
+    pipeline.train("data/paper", "cpu-v3", "models/latentgust-cpu-v3")
 
 Checkpoints and the JSON-lines log live in ``<out>.work/``; the same call resumes.
 """

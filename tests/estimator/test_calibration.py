@@ -101,3 +101,31 @@ def test_filter_residual_is_the_error_variance_the_spread_does_not_hold():
     assert block["loads_variance"]["C_L"] == pytest.approx((3.0 + 0.0) / 2)  # an over-spread seed adds 0
     with pytest.raises(ValueError, match="predictive_error"):
         filter_residual(dict(run, settings={}))
+
+
+def test_the_isotropic_process_noise_keeps_the_trace_and_the_estimate():
+    from training.train.calibration import isotropic_process_noise
+
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((5, 5))
+    est = (A @ A.T * 1e-4).tolist()
+    block = isotropic_process_noise({"Q": est, "source": "residuals"})
+    Q = np.asarray(block["Q"])
+    np.testing.assert_allclose(Q, np.trace(np.asarray(est)) / 5 * np.eye(5), rtol=1e-14)
+    assert block["Q_estimated"] == est and block["source"] == "residuals" and "trace" in block["Q_rule"]
+    assert isotropic_process_noise(block) == block  # idempotent: starts from Q_estimated
+    with pytest.raises(ValueError, match="square"):
+        isotropic_process_noise({"Q": [[1.0, 2.0]]})
+
+
+def test_an_isotropic_card_q_is_what_the_estimator_uses(tmp_path):
+    """The filter reads the card's Q: after the rewrite its forecast noise is the isotropic one."""
+    from training.train.calibration import main
+
+    d = Path(shutil.copytree(FIXTURE, tmp_path / "m"))
+    assert main(["--model", str(d), "--isotropic-q", "--write"]) == 0
+    card = json.loads((d / "card.json").read_text())
+    Q = np.asarray(card["process_noise"]["Q"])
+    assert np.count_nonzero(Q - np.diag(np.diag(Q))) == 0 and np.ptp(np.diag(Q)) == 0
+    est = OnlineEstimator(load_model(d), EstimatorSettings(ensemble_size=10))
+    np.testing.assert_allclose(np.asarray(est.hmm.dynamics.Q.matrix), Q, rtol=1e-14)

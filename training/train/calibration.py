@@ -110,6 +110,22 @@ def filter_residual(libeval: dict) -> dict:
     return block
 
 
+def isotropic_process_noise(process_noise: dict) -> dict:
+    """The card's ``process_noise`` with the filter's Q made isotropic: Q = (tr Q̂ / n)·I, Q̂ the residual
+    covariance the training estimated (kept as ``Q_estimated``; idempotent: a block that has it starts
+    from it). Chosen on the validation split for v3: the estimated Q's correlations cost the filter α
+    (docs/journal/2026-12-15-estimator-verification.md)."""
+    est = np.asarray(process_noise.get("Q_estimated", process_noise["Q"]), float)
+    if est.ndim != 2 or est.shape[0] != est.shape[1] or not np.all(np.isfinite(est)):
+        raise ValueError(f"process_noise.Q: shape {est.shape}, expected a finite square matrix")
+    n = est.shape[0]
+    q = float(np.trace(est)) / n
+    out = dict(process_noise)
+    out.update(Q_estimated=est.tolist(), Q=(q * np.eye(n)).tolist(),
+               Q_rule="isotropic, the trace of Q_estimated: Q = tr(Q_estimated)/n * I (chosen on the validation split)")
+    return out
+
+
 def add_to_card(folder: Path, block: dict) -> dict:
     """Write ``block`` into the card's observation_error (atomically, the card's own layout: key order
     kept, indent 1); returns the new card."""
@@ -131,10 +147,25 @@ def main(argv=None) -> int:
     p.add_argument("--write", action="store_true", help="store the result in the card")
     p.add_argument("--from-metrics", action="store_true", help="take it from the card's stored validation metrics "
                    "instead of measuring (no dataset needed)")
+    p.add_argument("--isotropic-q", action="store_true", help="make the card's process noise isotropic with "
+                   "the trace of the estimated one (isotropic_process_noise; with --write) and stop")
     p.add_argument("--from-libeval", type=Path, default=None, help="the filter's residual variance from a libeval "
                    "JSON of the validation split (filter_residual); the encoded-truth error is kept as "
                    "loads_variance_encoded")
     a = p.parse_args(argv)
+    if a.isotropic_q:
+        import os
+
+        path = a.model / "card.json"
+        card = json.loads(path.read_text())
+        card["process_noise"] = isotropic_process_noise(card["process_noise"])
+        print(json.dumps({k: v for k, v in card["process_noise"].items() if k not in ("Q", "Q_estimated")}, indent=1))
+        if a.write:
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(card, indent=1, allow_nan=False) + "\n")
+            os.replace(tmp, path)
+            print(f"written to {path}")
+        return 0
     from estimator_fmu.artifact import load_model
 
     model = load_model(a.model)

@@ -64,7 +64,24 @@ def test_the_shipped_states_are_what_the_solver_computes(tmp_path):
                 if k == "config":  # the same config (its JSON may gain fields, e.g. a version)
                     assert SolverConfig.from_dict(json.loads(str(a[k]))) == \
                         SolverConfig.from_dict(json.loads(str(b[k])))
+                elif k == "wake_blobs":  # rows (x, y, Γ, u, v)
+                    _assert_same_blobs(a[k], b[k])
                 elif a[k].dtype.kind == "f":
                     assert np.allclose(a[k], b[k], rtol=1e-9, atol=1e-12 * np.abs(b[k]).max()), k
                 else:
                     assert a[k] == b[k], k
+
+
+def _assert_same_blobs(a, b):
+    """The far-wake blobs as the same flow: every circulation Γ to 1e-9, and the positions and
+    velocities of the blobs that carry circulation. A blob merged from nodes of round-off vorticity
+    (|Γ| < 1e-30 of the largest, e.g. 1e-112) has a centroid the round-off decides: on another CPU
+    it lands elsewhere (seen: 3 of 2018 blobs moved by up to 0.07 while ω agreed to 1e-13)."""
+    assert a.shape == b.shape
+    g = np.abs(b[:, 2]).max()
+    assert np.allclose(a[:, 2], b[:, 2], rtol=1e-9, atol=1e-12 * g), "wake_blobs Γ"
+    live = np.abs(b[:, 2]) > 1e-30 * g
+    for col, name in ((0, "x"), (1, "y"), (3, "u"), (4, "v")):
+        assert np.allclose(a[live, col], b[live, col], rtol=1e-9, atol=1e-12 * np.abs(b[:, col]).max()), \
+            f"wake_blobs {name}"
+

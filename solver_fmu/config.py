@@ -263,7 +263,8 @@ class WakeConfig:
 
 
 #: The far-wake buffer's settings (issue 17, docs/wake.md): SolverConfig's default since the
-#: dataset was regenerated and the shipped model retrained on it (models/latentgust-cpu-v2; v3 is trained on the same data).
+#: dataset was regenerated and the shipped model retrained on it (models/latentgust-cpu-v2; v3 on the
+#: same plan).
 DEFAULT_WAKE = WakeConfig()
 
 

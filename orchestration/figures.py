@@ -106,12 +106,15 @@ def decoded_truth(res: CosimResult, model_path: str | Path) -> np.ndarray:
 def mean_field_decoder(model_path: str | Path):
     """ξ̄ (n,) → the decoded vorticity, physical (ny, nx) float32: the Python estimator's own field
     (decoder at the ensemble mean), for :func:`orchestration.master.run`'s ``decode`` with a unit
-    that writes no field (the native one)."""
+    that writes no field (the native one). The model loads at the first call: a run whose unit writes
+    its own field never loads it."""
+    import functools
+
     from estimator_fmu.artifact import load_model
     from estimator_fmu.fmu.session import decoded_vorticity
 
-    model = load_model(model_path)
-    return lambda xi: decoded_vorticity(model, np.asarray(xi)[:model.n])  # the FMU's outputs: 0 beyond n
+    model = functools.cache(lambda: load_model(model_path))
+    return lambda xi: decoded_vorticity(model(), np.asarray(xi)[:model().n])  # the FMU's outputs: 0 beyond n
 
 
 def to_dataset(res: CosimResult):

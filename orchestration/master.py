@@ -363,8 +363,8 @@ def _mean_field(est: FMU, decode):
     its own field or no ``decode`` is given."""
     if "vorticity_file" in est.vars or decode is None:
         return None
-    names = [n for n in (f"xi_mean[{i}]" for i in range(1, 65)) if n in est.vars]  # 0 beyond latent_dim
-    return lambda: decode(np.asarray(est.real(names), np.float64))
+    xi = names("xi_mean")  # the signal table's row (0 beyond latent_dim)
+    return lambda: decode(np.asarray(est.real(xi), np.float64))
 
 
 def _stack(a):

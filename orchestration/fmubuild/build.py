@@ -234,13 +234,12 @@ def run(args: argparse.Namespace) -> int:
     from orchestration.ssp import SSPError
 
     prog = getattr(args, "prog", "fmubuild")
-    if args.model is not None and not (Path(args.model) / "card.json").is_file():  # before any build
-        print(f"{prog}: error: --model: got {str(args.model)!r}, expected a model folder with card.json and "
-              f"weights.safetensors (e.g. {SHIPPED_MODEL})", file=sys.stderr)
-        return 2
     specs = {"solver": SOLVER, "estimator": ESTIMATOR}
     built = {}
     try:
+        if args.model is not None and not (Path(args.model) / "card.json").is_file():  # before any build
+            raise BuildError(f"--model: got {str(args.model)!r}, expected a model folder with card.json and "
+                             f"weights.safetensors (e.g. {SHIPPED_MODEL})")
         for name, spec in specs.items():
             if args.only in (None, name):
                 built[name] = build_fmu(spec, args.out, args.model if name == "estimator" else None)

@@ -127,7 +127,8 @@ def _stub_report(fields, recs, loads_pred, loads_true):
     except ModuleNotFoundError as err:
         if int(np.__version__.split(".")[0]) >= 2:
             raise  # the main venv: training's dependencies must be there
-        pytest.skip(f"the pyshred venv (numpy {np.__version__}) lacks training's dependencies ({err.name})")
+        pytest.skip(f"the pyshred venv (numpy {np.__version__}) lacks training's dependencies ({err.name}); "
+                    "the main venv runs this test (make test, CI)")
 
     scale = 2.5
     norm = {"vorticity": {"scale": scale}, "cp": {"mean": np.linspace(-1, 1, 11).tolist(), "std": CP_STD.tolist()},
@@ -199,7 +200,8 @@ def test_pyshred_window_is_causal():
         from pyshred.processor.utils import generate_lagged_sensor_measurements
     except Exception as err:  # noqa: BLE001 — an import of another venv's package fails in many ways
         pytest.skip(f"pyshred not importable ({type(err).__name__}): an optional extra in its own venv "
-                    f"(numpy < 2), made by bench/pyshred_reference.sh")
+                    "(numpy < 2); runs as .venv-pyshred/bin/pytest tests/training/test_pyshred_reference.py "
+                    "after make bench-pyshred (not in CI)")
     s = np.arange(1.0, 9.0)[:, None] * [1.0, 10.0]  # (time 8, sensors 2), no zero reading
     lag = generate_lagged_sensor_measurements(s, 3)
     assert lag.shape == (8, 3, 2)

@@ -126,18 +126,22 @@ def isotropic_process_noise(process_noise: dict) -> dict:
     return out
 
 
-def add_to_card(folder: Path, block: dict) -> dict:
-    """Write ``block`` into the card's observation_error (atomically, the card's own layout: key order
-    kept, indent 1); returns the new card."""
-    import os
+def edit_card(folder: Path, edit) -> dict:
+    """Apply ``edit(card)`` (in place) to the model's card.json and write it back atomically in the
+    card's own layout (key order kept, indent 1); returns the new card."""
+    from solver_fmu.files import atomic_path
 
     path = Path(folder) / "card.json"
     card = json.loads(path.read_text())
-    card.setdefault("observation_error", {}).update(block)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(card, indent=1, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    edit(card)
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(card, indent=1, allow_nan=False) + "\n")
     return card
+
+
+def add_to_card(folder: Path, block: dict) -> dict:
+    """Write ``block`` into the card's observation_error (:func:`edit_card`); returns the new card."""
+    return edit_card(folder, lambda card: card.setdefault("observation_error", {}).update(block))
 
 
 def main(argv=None) -> int:
@@ -154,17 +158,11 @@ def main(argv=None) -> int:
                    "loads_variance_encoded")
     a = p.parse_args(argv)
     if a.isotropic_q:
-        import os
-
-        path = a.model / "card.json"
-        card = json.loads(path.read_text())
-        card["process_noise"] = isotropic_process_noise(card["process_noise"])
-        print(json.dumps({k: v for k, v in card["process_noise"].items() if k not in ("Q", "Q_estimated")}, indent=1))
+        block = isotropic_process_noise(json.loads((a.model / "card.json").read_text())["process_noise"])
+        print(json.dumps({k: v for k, v in block.items() if k not in ("Q", "Q_estimated")}, indent=1))
         if a.write:
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            tmp.write_text(json.dumps(card, indent=1, allow_nan=False) + "\n")
-            os.replace(tmp, path)
-            print(f"written to {path}")
+            edit_card(a.model, lambda card: card.__setitem__("process_noise", block))
+            print(f"written to {a.model / 'card.json'}")
         return 0
     from estimator_fmu.artifact import load_model
 

@@ -76,9 +76,10 @@ class Catalogue:
 
     def best(self, y: np.ndarray, R: np.ndarray, k: int) -> tuple[np.ndarray, float]:
         """Indices of the ``k`` states fitting reading y best, and the best whitened misfit."""
-        ok = np.isfinite(y)
-        J = np.mean((self.cp[:, ok] - y[ok]) ** 2 / R[ok], axis=1)
-        idx = np.argsort(J)[:k]
+        from estimator_fmu.recovery import best_states, misfit
+
+        J = misfit(self.cp, y, R)
+        idx = best_states(J, k)
         return idx, float(J[idx[0]])
 
 
@@ -86,17 +87,20 @@ class Recovery:
     """The prototype recovery of the module docstring, called after each ``OnlineEstimator.step``."""
 
     def __init__(self, catalogue: Catalogue, every: int = 10, ratio: float = 4.0, floor: float = 0.1,
-                 persist: int = 3, k: int = 10):
+                 persist: int = 3, k: int = 10, members: bool = True):
+        self.members = members
         self.cat, self.every, self.ratio, self.floor, self.persist, self.k = catalogue, every, ratio, floor, persist, k
         self.count, self.shifts = 0, 0
 
     def __call__(self, est) -> bool:
         if est.k % self.every:
             return False
+        from estimator_fmu.recovery import misfit
+
         y, R = est._last_y, est.hmm.observation.R.variances
-        ok = np.isfinite(y)
-        cp = head(est.model, est.E.mean(axis=0)[None], "cp")[0]
-        J_mean = float(np.mean((cp[ok] - y[ok]) ** 2 / R[ok]))
+        cp = (head(est.model, est.E, "cp").mean(axis=0) if self.members
+              else head(est.model, est.E.mean(axis=0)[None], "cp")[0])
+        J_mean = float(misfit(cp[None], y, R)[0])
         idx, J_best = self.cat.best(y, R, self.k)
         self.count = self.count + 1 if (J_mean > self.floor and J_best * self.ratio < J_mean) else 0
         if self.count < self.persist:
@@ -106,11 +110,14 @@ class Recovery:
         return True
 
 
-def run_filter(model, src, ys, seed: int, recovery: Recovery | None = None) -> dict:
-    """Per cycle 1…K: mean and σ of each quantity, the NIS, and the recovery's shifts."""
+def run_filter(model, src, ys, seed: int, recovery: Recovery | None = None, ratio: float = 0.0) -> dict:
+    """Per cycle 1…K: mean and σ of each quantity, the NIS, and the prototype recovery's shifts.
+    ``ratio``: the estimator's own recovery (``EstimatorSettings.recovery_ratio``; 0: off, so that
+    ``diagnose`` shows the filter without it and ``analog`` the prototype alone)."""
     from estimator_fmu.fmu.session import EstimatorSettings, OnlineEstimator
 
-    est = OnlineEstimator(model, EstimatorSettings(ensemble_size=200, noise_variance_cp=1e-4, seed=seed))
+    est = OnlineEstimator(model, EstimatorSettings(ensemble_size=200, noise_variance_cp=1e-4, seed=seed,
+                                                   recovery_ratio=ratio))
     out = {q: np.zeros((len(ys), 2)) for q in QUANTITIES}
     nis = np.zeros(len(ys))
     for k, y in enumerate(ys):
@@ -178,10 +185,10 @@ def _row(r: dict) -> str:
             f"filter α {a} | tail NIS {n}")
 
 
-def analog(model, data: Path, split: str, seeds, **options) -> dict:
+def analog(model, data: Path, split: str, seeds, stride: int = 2, **options) -> dict:
     from orchestration.scores import add, finish, sums
 
-    cat = Catalogue(model, data)
+    cat = Catalogue(model, data, stride)
     cases = list(_cases(model, data, split))
     per_seed, shifts = [], {}
     for seed in seeds:
@@ -219,6 +226,8 @@ def main(argv=None) -> int:
     p.add_argument("--floor", type=float, default=0.1)
     p.add_argument("--persist", type=int, default=3)
     p.add_argument("--k", type=int, default=10)
+    p.add_argument("--at-mean", action="store_true", help="the mean's misfit from the head at the mean state")
+    p.add_argument("--stride", type=int, default=2, help="catalogue: every STRIDE-th training snapshot")
     p.add_argument("--out", type=Path, default=None)
     a = p.parse_args(argv)
     if not (a.data / "index.json").is_file():
@@ -230,8 +239,8 @@ def main(argv=None) -> int:
         result = {"split": a.split, "seeds": a.seeds, "cases": diagnose(model, a.data, a.split, a.seeds)}
     else:
         result = {"split": a.split, "seeds": a.seeds,
-                  **analog(model, a.data, a.split, a.seeds, every=a.every, ratio=a.ratio, floor=a.floor,
-                           persist=a.persist, k=a.k)}
+                  **analog(model, a.data, a.split, a.seeds, stride=a.stride, every=a.every, ratio=a.ratio,
+                           floor=a.floor, persist=a.persist, k=a.k, members=not a.at_mean)}
     if a.out:
         from latentgust_contract.files import write_atomic
 

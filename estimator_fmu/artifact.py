@@ -16,6 +16,7 @@ Imports only numpy, torch and safetensors (no pickles anywhere).
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import os
@@ -57,6 +58,8 @@ class TrainedModel:
     forecast: NeuralODEStep
     Q: np.ndarray
     xi_eq: np.ndarray
+    #: (N, n) float64 latent states of the training split (``recovery_catalogue``), or None
+    catalogue: np.ndarray | None = None
     crop_x: np.ndarray = field(init=False)
     crop_y: np.ndarray = field(init=False)
     sensor_fractions: np.ndarray = field(init=False)
@@ -230,6 +233,13 @@ def check_card(card: dict, path: object = "<card>") -> Card:
     xi = np.asarray(card["initial_latent"].get("mean"), dtype=np.float64)
     if xi.shape != (n,):
         raise ArtifactSchemaError(path, f"initial_latent.mean has shape {xi.shape}", f"({n},)")
+    if "recovery_catalogue" in card:  # optional: cards written before 2026-12-24 lack it
+        rc = card["recovery_catalogue"]
+        if not (isinstance(rc, dict) and isinstance(rc.get("file"), str) and "/" not in rc["file"]
+                and isinstance(rc.get("sha256"), str) and isinstance(rc.get("n_states"), int)
+                and rc["n_states"] >= 10):
+            raise ArtifactSchemaError(path, f"recovery_catalogue {str(rc)[:120]}",
+                                      "a block with file (a name in the model folder), sha256 and n_states ≥ 10")
     if "observation_error" in card:  # optional: cards written before 2026-12-15 lack it
         v = np.asarray(card["observation_error"].get("cp_variance"), dtype=np.float64)
         if v.shape != (int(arch["n_sensors"]),) or not np.all(np.isfinite(v) & (v >= 0)):
@@ -332,7 +342,37 @@ def load_model(folder: str | os.PathLike) -> TrainedModel:
     except (SafetensorError, OSError, ValueError, RuntimeError) as err:
         raise ArtifactCorruptError(wpath, f"unreadable ({type(err).__name__}: {err})",
                                    "a complete safetensors file") from err
-    return build_model(card, state, path=wpath)
+    model = build_model(card, state, path=wpath)
+    if "recovery_catalogue" in card:
+        model.catalogue = load_catalogue(folder, card)
+    return model
+
+
+def load_catalogue(folder: Path, card: dict) -> np.ndarray:
+    """The (N, n) float64 catalogue states the card's ``recovery_catalogue`` block names (its file in
+    ``folder``, tensor ``xi`` float16, its sha256 checked): ``estimator_fmu.recovery``."""
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    block = card["recovery_catalogue"]
+    path = folder / block["file"]
+    if not path.is_file():
+        raise ArtifactNotFoundError(path, "missing", "the recovery catalogue the card's recovery_catalogue names")
+    data = path.read_bytes()
+    if hashlib.sha256(data).hexdigest() != block["sha256"]:
+        raise ArtifactCorruptError(path, "sha256 differs from the card's recovery_catalogue.sha256",
+                                   "the catalogue file written with the card")
+    try:
+        xi = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as err:
+        raise ArtifactCorruptError(path, f"unreadable ({type(err).__name__}: {err})", "a safetensors file") from err
+    n = int(card["architecture"]["latent_dim"])
+    x = xi.get("xi")
+    want = (int(block["n_states"]), n)
+    if set(xi) != {"xi"} or x.dtype != np.float16 or x.shape != want or not np.all(np.isfinite(x)):
+        raise ArtifactMismatchError(path, f"tensors {sorted(xi)}" + ("" if x is None else f", xi {x.dtype} {x.shape}"),
+                                    f"one finite float16 tensor xi of shape {want}")
+    return x.astype(np.float64)
 
 
 __all__ = ["CARD", "CARD_KEYS", "LOADS_OUTPUTS", "SCHEMA_VERSION", "WEIGHTS", "TrainedModel",

@@ -251,6 +251,10 @@ ESTIMATOR: tuple[Signal, ...] = (
     _p("predictive_error", "Boolean", "1", "the reported std of C_L, C_D, alpha, alpha_dot and Cp adds the card's "
        "representation error (observation_error.loads_variance, cp_variance) to the ensemble variance", True,
        setting="predictive_error"),
+    _p("recovery_ratio", "Real", "1", "recovery from the training catalogue (estimator_fmu.recovery): every 10 "
+       "cycles, move the ensemble to the catalogue states that fit the Cp reading best when they fit it this many "
+       "times better than the ensemble, 3 checks in a row; 0: off (also without a catalogue in the card)", 4.0,
+       range=NONNEGATIVE, setting="recovery_ratio"),
     _p("seed", "Integer", "1", "seed of the filter's random generator (initial ensemble, perturbations)", 0,
        range=Range(0, INT32_MAX), case="filter_seed", setting="seed", flag="--seed"),
     _p("initial_bias", "Real", "1", "bias added to every component of the initial latent mean (normalised units)",
@@ -301,6 +305,8 @@ ESTIMATOR: tuple[Signal, ...] = (
     _out("ensemble_status", "Integer", "1", "health: 0 ok, 1 collapsed ensemble (fmi2Warning); a non-finite "
          "ensemble is fmi2Error"),
     _out("prior_inflation", "Real", "1", "health: the adaptive inflation factor of the last analysis (1: none)"),
+    _out("recoveries", "Integer", "1", "health: times the ensemble was moved to the training catalogue since the "
+         "start (recovery_ratio); each such cycle returns fmi2Warning with the misfits logged"),
     _calc("latent_dim", "Integer", "1", "latent dimension n of the model"),
     _calc("model_dt", "Real", "c/U_inf", "the model's forecast step: the communication step to use"),
     _calc("card_digest", "String", "1", "sha256 (16 hex digits) of the model card"),

@@ -10,7 +10,7 @@ import numpy as np
 
 from solver_fmu.files import atomic_path
 
-from .master import LOADS, CosimResult, errors
+from .master import HEALTH_COUNTS, LOADS, CosimResult, errors
 
 LABELS = {"C_L": "$C_L$", "C_D": "$C_D$", "alpha": r"$\alpha$ (deg)", "alpha_dot": r"$\dot\alpha$ (rad $U_\infty/c$)"}
 
@@ -131,7 +131,7 @@ def to_dataset(res: CosimResult):
                 Cp_mean=(("t", "sensor"), res.estimate["Cp_mean"]), Cp_std=(("t", "sensor"), res.estimate["Cp_std"]),
                 innovation_rms=("t", res.estimate["innovation_rms"]), spread=("t", res.estimate["spread"]))
     coords = {"t": res.t, "sensor": np.arange(1, 12)}
-    for h in ("n_assimilated", "n_rejected", "ensemble_status"):  # health (issue 25: dropped readings, collapse)
+    for h in HEALTH_COUNTS:  # health (issue 25: dropped readings, collapse, moves to the catalogue)
         if h in res.estimate:
             data[h] = ("t", np.asarray(res.estimate[h], np.int32))
     if res.slice_truth is not None and len(res.slice_x):
@@ -151,11 +151,14 @@ def to_dataset(res: CosimResult):
 
 
 def health(res: CosimResult) -> dict:
-    """Run-level health: readings dropped (gate, stuck), cycles with a collapsed ensemble."""
+    """Run-level health: readings dropped (gate, stuck), cycles with a collapsed ensemble, moves to the
+    training catalogue (the estimator's cumulative ``recoveries``)."""
     e = res.estimate
     rej = np.asarray(e.get("n_rejected", [0]), int)
     col = np.asarray(e.get("ensemble_status", [0]), int)
+    rec = np.asarray(e.get("recoveries", [0]), int)
     return {"readings_rejected": int(rej.sum()), "cycles_with_rejections": int(np.count_nonzero(rej)),
+            "recoveries": int(rec.max()) if rec.size else 0,
             "cycles_collapsed": int(np.count_nonzero(col == 1)),
             "first_collapsed_t": float(res.t[np.argmax(col == 1)]) if np.any(col == 1) else None}
 
@@ -170,7 +173,8 @@ def report_health(res: CosimResult, prog: str) -> int:
         f"±2σ {100 * e[f'cal_gust_{q}']['coverage_2sigma']:.0f} %" for q in LOADS))
     h = health(res)
     print(f"health: {h['readings_rejected']} reading(s) dropped in {h['cycles_with_rejections']} cycle(s); "
-          f"{h['cycles_collapsed']} cycle(s) with a collapsed ensemble")
+          f"{h['cycles_collapsed']} cycle(s) with a collapsed ensemble; {h['recoveries']} move(s) to the training "
+          f"catalogue")
     if h["cycles_collapsed"]:
         print(f"{prog}: error: the ensemble collapsed (first at t = {h['first_collapsed_t']:.3f}): the estimate "
               "and its error bars are not trustworthy from there on", file=sys.stderr)

@@ -46,7 +46,7 @@ __all__ = ["CP", "CP_EST", "EST", "HEALTH", "LOADS", "N_SENSORS", "CosimCase", "
            "run", "solver_parameters", "check_against_card"]
 LOADS = list(LOADS)
 #: the estimator's integer health outputs the record takes (the Python and the native unit both have them)
-HEALTH_COUNTS = ["n_assimilated", "n_rejected", "ensemble_status"]
+HEALTH_COUNTS = ["n_assimilated", "n_rejected", "ensemble_status", "recoveries"]
 
 
 class Plant(Protocol):

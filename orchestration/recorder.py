@@ -11,7 +11,8 @@ topic                  schema                     content
 /sensors/cp            latentgust.Pressure        readings (sensor model; null = dropped)
 /estimate/loads        latentgust.LoadsEstimate   per quantity: mean, std, lower/upper = mean ∓ 2σ
 /estimate/cp           latentgust.PressureEstimate Cp mean and std
-/estimate/health       latentgust.Health          innovation_rms, spread, n_assimilated, n_rejected, ensemble_status
+/estimate/health       latentgust.Health          innovation_rms, spread, n_assimilated, n_rejected, ensemble_status,
+                                                    recoveries
 /truth/vorticity       foxglove.Grid              crop, float32, every ``field_every`` steps
 /estimate/vorticity    foxglove.Grid              decoded mean vorticity, same times
 /truth/slices          latentgust.Slices          solver vorticity on the slices (runs with slices)
@@ -41,6 +42,8 @@ import numpy as np
 
 from solver_fmu.files import temporary_sibling
 
+from .master import HEALTH_COUNTS
+
 _NUM = {"type": "number"}
 _EST = {"type": "object", "properties": {k: _NUM for k in ("mean", "std", "lower", "upper")}}
 SCHEMAS = {
@@ -55,7 +58,8 @@ SCHEMAS = {
     "latentgust.Health": {"type": "object", "properties": {"t": _NUM, "innovation_rms": {"type": ["number", "null"]},
                                                            "spread": _NUM, "n_assimilated": {"type": "integer"},
                                                            "n_rejected": {"type": "integer"},
-                                                           "ensemble_status": {"type": "integer"}}},
+                                                           "ensemble_status": {"type": "integer"},
+                                                           "recoveries": {"type": "integer"}}},
     # vorticity on vertical slices: x of each slice, y of its nodes (the crop's rows), values[slice][node]
     "latentgust.Slices": {"type": "object", "properties": {
         "t": _NUM, "x": {"type": "array", "items": _NUM}, "y": {"type": "array", "items": _NUM},
@@ -175,8 +179,7 @@ class McapRecorder:
                                       "std": [float(v) for v in est["Cp_std"]]})
         self._put("/estimate/health", t, {"t": t, "innovation_rms": _num(est["innovation_rms"]),
                                           "spread": float(est["spread"]),
-                                          **{h: int(est[h]) for h in ("n_assimilated", "n_rejected",
-                                                                       "ensemble_status") if h in est}})
+                                          **{h: int(est[h]) for h in HEALTH_COUNTS if h in est}})
         if slices is not None and self._slice_x:
             self._put("/truth/slices", t, self._slices(t, slices[0]))
             if t > 0:  # no reading before the first step, as for the Cp

@@ -43,7 +43,7 @@ class LatentGustEstimator(ContractSlave):
         v.update(Cp=np.full(N_SENSORS, np.nan), omega_slice=np.full((N_SLICES, N_SLICE_ROWS), np.nan),
                  Cp_mean=np.zeros(N_SENSORS), Cp_std=np.zeros(N_SENSORS), xi_mean=np.zeros(N_LATENT_MAX),
                  xi_std=np.zeros(N_LATENT_MAX), innovation_rms=0.0, spread=0.0, n_assimilated=0, cycle=0,
-                 n_rejected=0, rejected_total=0, ensemble_status=0, prior_inflation=1.0,
+                 n_rejected=0, rejected_total=0, ensemble_status=0, prior_inflation=1.0, recoveries=0,
                  latent_dim=0, model_dt=0.0, card_digest="", card_summary="", n_slices=0,
                  slice_x=np.full(N_SLICES, np.nan), slice_node_x=np.full(N_SLICES, np.nan))
         self.values = v
@@ -155,7 +155,7 @@ class LatentGustEstimator(ContractSlave):
         e = self._est
         v.update(spread=s["spread"], innovation_rms=e.innovation_rms, n_assimilated=e.n_assimilated, cycle=e.k,
                  n_rejected=e.n_rejected + e.n_stuck, rejected_total=e.rejected_total, ensemble_status=e.status,
-                 prior_inflation=e.prior_inflation)
+                 prior_inflation=e.prior_inflation, recoveries=e.recoveries)
 
     def _write_vorticity(self) -> None:
         for key, field in (("vorticity_file", self._est.vorticity_mean),

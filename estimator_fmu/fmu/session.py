@@ -25,6 +25,7 @@ from ..filters import EnKF, Inflation, Variant, gate
 from ..models import HMM, InitialEnsemble, Observation
 from ..networks import LOADS_OUTPUTS
 from ..observations import column_vorticity, concat, masked_vorticity, slice_mask
+from ..recovery import PERSIST, Recovery, catalogue_cp
 
 VARIANTS = {"auto": Variant.AUTO, "senkf": Variant.SENKF, "es": Variant.ES_ENKF}
 ADAPTIVE = {"none": Inflation.FIXED, "enkf_n": Inflation.ENKF_N, "innovation": Inflation.INNOVATION}
@@ -108,6 +109,9 @@ class OnlineEstimator:
         self._spread_floor = settings.collapse_fraction * float(np.sqrt(np.mean(np.diag(np.atleast_2d(Q)))))
         err = model.loads_model_error if settings.predictive_error else None
         self._rep_var = {q: (err[q] if err else 0.0) for q in LOADS}
+        self.recovery = None
+        if settings.recovery_ratio > 0 and model.catalogue is not None:
+            self.recovery = Recovery(model.catalogue, catalogue_cp(model), settings.recovery_ratio)
         cp_err = model.cp_model_error if settings.predictive_error else None
         self._cp_rep_var = (np.zeros(len(model.sensor_fractions)) if cp_err is None
                             else cp_err * np.asarray(model.card["normalisation"]["cp"]["std"], float) ** 2)
@@ -199,7 +203,26 @@ class OnlineEstimator:
         self.n_assimilated = info.d_used
         self.prior_inflation = info.inflation
         self.k = k
+        if self.recovery is not None:
+            self._recover(k, y, R)
         self._check_ensemble(k)
+
+    @property
+    def recoveries(self) -> int:
+        """Times the ensemble was moved to the training catalogue (:mod:`estimator_fmu.recovery`)."""
+        return 0 if self.recovery is None else self.recovery.total
+
+    def _recover(self, k: int, y: np.ndarray, R: np.ndarray) -> None:
+        """The recovery check of cycle k on the pressure part of the reading as assimilated (gated,
+        stuck sensors dropped): the ensemble moves, its anomalies kept, when the check says so."""
+        d = len(self.model.sensor_fractions)
+        cp = self._loads_of(self.E)[:, LOADS_OUTPUTS["cp"]]
+        target = self.recovery.check(k, y[:d], R[:d], cp)
+        if target is not None:
+            self.E = self.E + (target - self.E.mean(axis=0))
+            J_e, J_b = self.recovery.last
+            self.messages.append(f"cycle {k}: ensemble moved to the training catalogue (whitened Cp misfit "
+                                 f"{J_e:.3g}, the catalogue's best {J_b:.3g}, {PERSIST} checks in a row)")
 
     def _drop_stuck(self, y: np.ndarray, k: int) -> np.ndarray:
         """Readings bit-identical to the previous cycle's for ``stuck_cycles`` cycles in a row are

@@ -97,6 +97,12 @@ def model_source(folder: str | os.PathLike) -> str:
     lerr = model.loads_model_error  # physical units², C_L, C_D, alpha, alpha_dot (None: cards without it)
     if lerr is not None:
         parts.append(_array("loads_err", [lerr[q] for q in ("C_L", "C_D", "alpha", "alpha_dot")]))
+    if model.catalogue is not None:  # the table both units compare readings with (recovery.catalogue_cp)
+        from ..recovery import catalogue_cp
+
+        parts += [_array("catalogue_xi", model.catalogue), _array("catalogue_cp", catalogue_cp(model))]
+    cat = (f"{model.catalogue.shape[0]}, catalogue_xi, catalogue_cp" if model.catalogue is not None
+           else "0, NULL, NULL")
     fl = lambda xs: "{" + ", ".join(repr(x) for x in xs) + "}"  # noqa: E731
     parts.append(
         "const lgn_model LGN_MODEL = {\n"
@@ -106,7 +112,7 @@ def model_source(folder: str | os.PathLike) -> str:
         f"    {'loads_err' if lerr is not None else 'NULL'}, {float(np.mean(np.diag(model.Q)))!r},\n"
         f"    {fl(shifts)}, {fl(scales)},\n"
         f"    {_c_string(CardSummary.from_card(model.card).to_json())},\n    {_c_string(card_digest(folder))},\n"
-        f"    {_c_string(str(model.card.get('name', '')))}\n}};\n")
+        f"    {_c_string(str(model.card.get('name', '')))},\n    {cat}\n}};\n")
     return "".join(parts)
 
 
@@ -130,6 +136,11 @@ def vars_header(guid: str) -> str:
             lines.append(f"#define LGN_START_{stem} {float(v.start)!r}")
         else:
             lines.append(f"#define LGN_START_{stem} {int(v.start)}")
+    from .. import recovery  # the recovery's constants: one definition, estimator_fmu.recovery
+
+    lines += [f"#define LGN_RECOVERY_EVERY {int(recovery.EVERY)}",
+              f"#define LGN_RECOVERY_FLOOR {float(recovery.FLOOR)!r}",
+              f"#define LGN_RECOVERY_PERSIST {int(recovery.PERSIST)}", f"#define LGN_RECOVERY_K {int(recovery.K)}"]
     return "\n".join([*lines, "#endif", ""])
 
 

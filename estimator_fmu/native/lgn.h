@@ -43,6 +43,10 @@ typedef struct {
     double q_diag_mean;            /* mean of diag Q (the collapse floor's scale) */
     double load_shift[4], load_scale[4];      /* C_L, C_D, alpha, alpha_dot: phys = v*scale + shift */
     const char *card_summary, *card_digest, *name;
+    /* the recovery catalogue (estimator_fmu.recovery): n_catalogue states (0: none), their latent
+     * vectors (n_catalogue, n) and pressure head (n_catalogue, 11), network units */
+    int n_catalogue;
+    const double *catalogue_xi, *catalogue_cp;
 } lgn_model;
 
 extern const lgn_model LGN_MODEL; /* generated */
@@ -108,6 +112,7 @@ typedef struct {
     /* bad readings, divergence, calibration (the signal table's rows; session.py) */
     double innovation_gate, collapse_fraction, inflation_variance;
     int stuck_cycles, adaptive, predictive_error;
+    double recovery_ratio; /* 0: no recovery from the catalogue */
 } lgn_settings;
 
 #define LGN_MAX_MESSAGES 4
@@ -133,6 +138,10 @@ typedef struct {
     lgn_filter filter;
     double spread_floor, last_y[LGN_N_SENSORS];
     int same[LGN_N_SENSORS], have_last;
+    /* the recovery (estimator_fmu.recovery): failed checks in a row, moves since the start, the last
+     * check's misfits (ensemble, the catalogue's best) */
+    int recovery_count, recoveries;
+    double recovery_last[2];
 } lgn_session;
 
 /* 0 on success; else a message in s->error. */

@@ -137,7 +137,8 @@ static void defaults(Comp *c) { /* the start values of the model description (th
                             .innovation_gate = LGN_START_INNOVATION_GATE,
                             .collapse_fraction = LGN_START_COLLAPSE_FRACTION,
                             .inflation_variance = LGN_START_INFLATION_VARIANCE, .stuck_cycles = LGN_START_STUCK_CYCLES,
-                            .predictive_error = LGN_START_PREDICTIVE_ERROR};
+                            .predictive_error = LGN_START_PREDICTIVE_ERROR,
+                            .recovery_ratio = LGN_START_RECOVERY_RATIO};
     snprintf(c->variant, sizeof c->variant, "%s", LGN_START_VARIANT);
     snprintf(c->adaptive, sizeof c->adaptive, "%s", LGN_START_ADAPTIVE_INFLATION);
     for (int j = 0; j < LGN_N_SENSORS; ++j) c->cp[j] = NAN;
@@ -248,7 +249,7 @@ EXPORT fmi2Status fmi2Reset(fmi2Component comp) {
 /* ---------------------------------------------------------------- variables */
 static int is_parameter(fmi2ValueReference vr, int type) { /* type: 0 Real, 1 Integer, 2 Boolean, 3 String */
     switch (type) {
-    case 0: return vr >= VR_NOISE_VARIANCE_CP && vr <= VR_INFLATION_VARIANCE;
+    case 0: return vr >= VR_NOISE_VARIANCE_CP && vr <= VR_RECOVERY_RATIO;
     case 1: return vr == VR_ENSEMBLE_SIZE || vr == VR_SEED || vr == VR_STUCK_CYCLES;
     case 2: return vr == VR_MODEL_ERROR || vr == VR_CENTER_PERTURBATIONS || vr == VR_PREDICTIVE_ERROR;
     default: return vr == VR_VARIANT || vr == VR_ADAPTIVE_INFLATION;
@@ -289,6 +290,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[],
             case VR_INNOVATION_GATE: v = c->set.innovation_gate; break;
             case VR_COLLAPSE_FRACTION: v = c->set.collapse_fraction; break;
             case VR_INFLATION_VARIANCE: v = c->set.inflation_variance; break;
+            case VR_RECOVERY_RATIO: v = c->set.recovery_ratio; break;
             case VR_MODEL_DT: v = LGN_MODEL.dt; break;
             case VR_NOISE_VARIANCE_CP: v = c->set.noise_variance_cp; break;
             case VR_PROCESS_NOISE_VARIANCE: v = c->set.process_noise_variance; break;
@@ -318,6 +320,7 @@ EXPORT fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr
         case VR_N_REJECTED: value[i] = s ? s->n_rejected + s->n_stuck : 0; break; /* gate and stuck */
         case VR_REJECTED_TOTAL: value[i] = s ? s->rejected_total : 0; break;
         case VR_ENSEMBLE_STATUS: value[i] = s ? s->status : 0; break;
+        case VR_RECOVERIES: value[i] = s ? s->recoveries : 0; break;
         default: return unknown(c, "fmi2GetInteger", vr[i]);
         }
     return fmi2OK;
@@ -369,6 +372,7 @@ EXPORT fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[],
         case VR_INNOVATION_GATE: c->set.innovation_gate = value[i]; break;
         case VR_COLLAPSE_FRACTION: c->set.collapse_fraction = value[i]; break;
         case VR_INFLATION_VARIANCE: c->set.inflation_variance = value[i]; break;
+        case VR_RECOVERY_RATIO: c->set.recovery_ratio = value[i]; break;
         default: c->set.initial_variance = value[i]; break;
         }
     }

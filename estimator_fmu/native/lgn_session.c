@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "lgn.h"
+#include "lgn_vars.h"
 
 static size_t max2(size_t a, size_t b) { return a > b ? a : b; }
 
@@ -97,11 +98,12 @@ int lgn_session_init(lgn_session *s, const lgn_model *m, const lgn_settings *st)
         !(st->process_noise_variance >= 0 && isfinite(st->process_noise_variance)) ||
         !(st->innovation_gate >= 0 && isfinite(st->innovation_gate)) ||
         !(st->collapse_fraction >= 0 && isfinite(st->collapse_fraction)) ||
-        !(st->inflation_variance > 0 && isfinite(st->inflation_variance)) || st->stuck_cycles < 0) {
+        !(st->inflation_variance > 0 && isfinite(st->inflation_variance)) || st->stuck_cycles < 0 ||
+        !(st->recovery_ratio >= 0 && isfinite(st->recovery_ratio))) {
         snprintf(s->error, sizeof s->error,
                  "noise_variance_cp, initial_variance, inflation, inflation_variance must be positive and finite, "
-                 "initial_bias finite, process_noise_variance (0: the card's Q), innovation_gate, collapse_fraction "
-                 "and stuck_cycles >= 0");
+                 "initial_bias finite, process_noise_variance (0: the card's Q), innovation_gate, collapse_fraction, "
+                 "recovery_ratio and stuck_cycles >= 0");
         return 1;
     }
     if (st->adaptive < LGN_INFL_FIXED || st->adaptive > LGN_INFL_INNOVATION) {
@@ -208,6 +210,65 @@ static int check_ensemble(lgn_session *s, int k) {
     return 0;
 }
 
+/* The recovery check of cycle k (estimator_fmu.recovery): y the pressure reading as assimilated (NaN:
+ * missing, gated or stuck), s->L the analysis members' loads head (publish). Returns 1 when the
+ * ensemble was moved to the mean of the LGN_RECOVERY_K catalogue states that fit y best. */
+static int recover(lgn_session *s, const double *y, int k) {
+    const lgn_model *m = s->m;
+    int M = s->s.M, n = s->n, d = LGN_N_SENSORS, du = 0;
+    if (k % LGN_RECOVERY_EVERY) return 0;
+    for (int j = 0; j < d; ++j) du += !isnan(y[j]);
+    if (!du) {
+        s->recovery_count = 0;
+        return 0;
+    }
+    double Je = 0.0;
+    for (int j = 0; j < d; ++j) {
+        if (isnan(y[j])) continue;
+        double c = 0.0;
+        for (int i = 0; i < M; ++i) c += s->L[(size_t)i * LGN_N_LOADS + j];
+        double r = c / M - y[j];
+        Je += r * r / s->R[j];
+    }
+    Je /= du;
+    int best[LGN_RECOVERY_K], nb = 0; /* ascending misfit; ties: the lower index first */
+    double Jb[LGN_RECOVERY_K];
+    for (int c = 0; c < m->n_catalogue; ++c) {
+        double J = 0.0;
+        for (int j = 0; j < d; ++j) {
+            if (isnan(y[j])) continue;
+            double r = m->catalogue_cp[(size_t)c * d + j] - y[j];
+            J += r * r / s->R[j];
+        }
+        J /= du;
+        if (nb == LGN_RECOVERY_K && !(J < Jb[nb - 1])) continue;
+        int p = nb < LGN_RECOVERY_K ? nb++ : nb - 1;
+        while (p > 0 && J < Jb[p - 1]) {
+            Jb[p] = Jb[p - 1];
+            best[p] = best[p - 1];
+            --p;
+        }
+        Jb[p] = J;
+        best[p] = c;
+    }
+    s->recovery_last[0] = Je;
+    s->recovery_last[1] = Jb[0];
+    s->recovery_count = (Je > LGN_RECOVERY_FLOOR && s->s.recovery_ratio * Jb[0] < Je) ? s->recovery_count + 1 : 0;
+    if (s->recovery_count < LGN_RECOVERY_PERSIST) return 0;
+    s->recovery_count = 0;
+    s->recoveries += 1;
+    for (int a = 0; a < n; ++a) {
+        double t = 0.0, mu = 0.0;
+        for (int b = 0; b < nb; ++b) t += m->catalogue_xi[(size_t)best[b] * n + a];
+        for (int i = 0; i < M; ++i) mu += s->E[(size_t)i * n + a];
+        double shift = t / nb - mu / M;
+        for (int i = 0; i < M; ++i) s->E[(size_t)i * n + a] += shift;
+    }
+    message(s, "cycle %d: ensemble moved to the training catalogue (whitened Cp misfit %.3g, the catalogue's best "
+            "%.3g, %d checks in a row)", k, Je, Jb[0], LGN_RECOVERY_PERSIST);
+    return 1;
+}
+
 int lgn_session_step(lgn_session *s, const double *cp) {
     const lgn_model *m = s->m;
     int M = s->s.M, n = s->n, d = LGN_N_SENSORS, k = s->k + 1;
@@ -285,6 +346,7 @@ int lgn_session_step(lgn_session *s, const double *cp) {
     s->prior_inflation = l_used;
     s->k = k;
     publish(s);
+    if (s->s.recovery_ratio > 0 && m->n_catalogue > 0 && recover(s, y, k)) publish(s);
     return check_ensemble(s, k);
 }
 

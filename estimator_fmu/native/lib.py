@@ -22,7 +22,8 @@ class Settings(C.Structure):
                 ("noise_variance_cp", C.c_double), ("inflation", C.c_double), ("initial_bias", C.c_double),
                 ("initial_variance", C.c_double), ("process_noise_variance", C.c_double), ("seed", C.c_uint64),
                 ("innovation_gate", C.c_double), ("collapse_fraction", C.c_double), ("inflation_variance", C.c_double),
-                ("stuck_cycles", C.c_int), ("adaptive", C.c_int), ("predictive_error", C.c_int)]
+                ("stuck_cycles", C.c_int), ("adaptive", C.c_int), ("predictive_error", C.c_int),
+                ("recovery_ratio", C.c_double)]
 
 
 class _Filter(C.Structure):  # lgn_filter
@@ -41,7 +42,8 @@ class _Session(C.Structure):  # the fields of lgn_session (lgn.h)
                 ("rejected_total", C.c_int), ("status", C.c_int), ("collapsed_cycles", C.c_int),
                 ("prior_inflation", C.c_double), ("n_messages", C.c_int), ("messages", (C.c_char * 256) * 4),
                 ("filter", _Filter), ("spread_floor", C.c_double), ("last_y", C.c_double * N_SENSORS),
-                ("same", C.c_int * N_SENSORS), ("have_last", C.c_int)]
+                ("same", C.c_int * N_SENSORS), ("have_last", C.c_int), ("recovery_count", C.c_int),
+                ("recoveries", C.c_int), ("recovery_last", C.c_double * 2)]
 
 
 #: signal-table parameter → lgn_settings field
@@ -50,7 +52,8 @@ FIELDS = {"ensemble_size": "M", "variant": "variant", "model_error": "model_erro
           "initial_bias": "initial_bias", "initial_variance": "initial_variance",
           "process_noise_variance": "process_noise_variance", "seed": "seed", "innovation_gate": "innovation_gate",
           "collapse_fraction": "collapse_fraction", "inflation_variance": "inflation_variance",
-          "stuck_cycles": "stuck_cycles", "adaptive_inflation": "adaptive", "predictive_error": "predictive_error"}
+          "stuck_cycles": "stuck_cycles", "adaptive_inflation": "adaptive", "predictive_error": "predictive_error",
+          "recovery_ratio": "recovery_ratio"}
 
 
 def _c_value(name: str, v):
@@ -205,7 +208,7 @@ class Session:
         out.update(spread=s.spread, innovation_rms=s.innovation_rms, n_assimilated=s.n_assimilated,
                    gramian_rank=s.gramian_rank, cycle=s.k, n_rejected=s.n_rejected + s.n_stuck, n_stuck=s.n_stuck,
                    rejected_total=s.rejected_total, ensemble_status=s.status, prior_inflation=s.prior_inflation,
-                   collapsed_cycles=s.collapsed_cycles)
+                   collapsed_cycles=s.collapsed_cycles, recoveries=s.recoveries)
         return out
 
     @property

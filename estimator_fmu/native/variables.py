@@ -31,7 +31,8 @@ ROWS = {"ensemble_size": (1, "ENSEMBLE_SIZE"), "seed": (2, "SEED"), "variant": (
         "Cp_mean": (200, "CP_MEAN"), "Cp_std": (300, "CP_STD"), "xi_mean": (400, "XI_MEAN"), "xi_std": (500, "XI_STD"),
         "innovation_rms": (30, "INNOVATION_RMS"), "spread": (31, "SPREAD"), "n_assimilated": (30, "N_ASSIMILATED"),
         "cycle": (31, "CYCLE"), "n_rejected": (33, "N_REJECTED"), "rejected_total": (34, "REJECTED_TOTAL"),
-        "ensemble_status": (35, "ENSEMBLE_STATUS"), "prior_inflation": (32, "PRIOR_INFLATION")}
+        "ensemble_status": (35, "ENSEMBLE_STATUS"), "prior_inflation": (32, "PRIOR_INFLATION"),
+        "recovery_ratio": (9, "RECOVERY_RATIO"), "recoveries": (36, "RECOVERIES")}
 
 
 @dataclass(frozen=True)

@@ -254,3 +254,34 @@ def test_a_whole_run_stays_equal(core_for):
         c.step(y)
     np.testing.assert_allclose(c.E, py.E, rtol=0, atol=1e-9 * np.abs(py.E).max())
     np.testing.assert_allclose(c.outputs()["C_L"], py.summary()["C_L"], rtol=1e-9)
+
+
+@pytest.mark.parametrize("ratio", [4.0, 0.0])
+def test_recovery_equals_online_estimator(core_for, ratio):
+    """The recovery from the training catalogue (estimator_fmu.recovery) in both units: the ensemble
+    placed at a catalogue state at α ≈ 30° while the readings are the steady α = 0 flow's (sensor 3
+    out), Σ_y the noise alone; the move at cycle 30 (the third failed check), the same warning word for word and
+    every output equal after each cycle; with the ratio 0 neither moves."""
+    core, model = core_for(SHIPPED), load_model(SHIPPED)
+    M, seed = 30, 3
+    kw = dict(ensemble_size=M, seed=seed, model_error=False, recovery_ratio=ratio)
+    py = _python_with_c_normals(core, model, EstimatorSettings(**kw), seed)
+    c = core.session(**kw)
+    cp0 = py.summary()["Cp"][0]
+    E = py.E - py.E.mean(axis=0) + model.catalogue[124]
+    py.E, c.E = E.copy(), E.copy()
+    rng = np.random.default_rng(0)
+    moves = []
+    for k in range(1, 41):
+        y = cp0 + 0.01 * rng.standard_normal(11)
+        y[2] = np.nan  # a sensor out: the misfits average over the sensors read
+        py.rng.cycle(k)
+        py.step(y)
+        c.step(y)
+        assert c.messages == py.messages
+        assert c.outputs()["recoveries"] == py.recoveries
+        np.testing.assert_allclose(c.E, py.E, rtol=0, atol=1e-9 * np.abs(py.E).max())
+        for q in ("C_L", "alpha"):
+            np.testing.assert_allclose(c.outputs()[q], py.summary()[q], rtol=1e-9, atol=1e-12)
+        moves += [k] * bool(py.messages)
+    assert moves == ([30] if ratio else [])

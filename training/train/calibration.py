@@ -11,7 +11,8 @@ filter residual, with the encoded-truth values beside it (``loads_variance_encod
 
 ``python -m training.train.calibration --model models/latentgust-cpu-v3 [--data DIR] [--write]``
 measures it on the card's ``split.validation`` and (``--write``) stores it in the card's
-``observation_error`` block, beside ``cp_variance``.
+``observation_error`` block, beside ``cp_variance``. ``--catalogue STRIDE --write`` writes the recovery
+catalogue (:mod:`estimator_fmu.recovery`) from the card's ``split.train``.
 """
 
 from __future__ import annotations
@@ -144,6 +145,53 @@ def add_to_card(folder: Path, block: dict) -> dict:
     return edit_card(folder, lambda card: card.setdefault("observation_error", {}).update(block))
 
 
+def catalogue_states(model, data: Path, ids: list[str], stride: int) -> np.ndarray:
+    """(N, n) float16: the encoder on every ``stride``-th snapshot of the cases ``ids`` (their true
+    vorticity and kinematics), in case order then time order."""
+    import torch
+
+    from solver_fmu.io import load_result
+
+    if stride < 1:
+        raise ValueError(f"stride {stride}: expected a positive integer")
+    out = []
+    for cid in ids:
+        r = load_result(Path(data) / "cases" / f"{cid}.nc")
+        w = np.asarray(r.vorticity, np.float32)[::stride]
+        kin = None
+        if model.card["architecture"]["kinematics"]:
+            kin = torch.as_tensor(np.stack([model.normalise("alpha", r.alpha[::stride]),
+                                            model.normalise("alpha_dot", r.alpha_dot[::stride])], 1),
+                                  dtype=torch.float32)
+        with torch.no_grad():
+            xi = model.encoder(torch.as_tensor(np.asarray(model.normalise("vorticity", w), np.float32)[:, None]), kin)
+        out.append(xi.numpy())
+    return np.concatenate(out).astype(np.float16)  # 3 digits: a target for a move, refined by the filter
+
+
+def write_catalogue(folder: Path, xi: np.ndarray, stride: int, n_cases: int) -> dict:
+    """Write ``xi`` as the model's recovery catalogue (``estimator_fmu.recovery.FILE``, atomically), then
+    its block into the card (:func:`edit_card`); returns the block."""
+    import hashlib
+
+    from safetensors.numpy import save
+
+    from estimator_fmu.recovery import FILE
+    from solver_fmu.files import atomic_path
+
+    data = save({"xi": np.ascontiguousarray(xi, np.float16)})
+    with atomic_path(Path(folder) / FILE) as tmp:
+        Path(tmp).write_bytes(data)
+    block = {"file": FILE, "sha256": hashlib.sha256(data).hexdigest(), "n_states": int(xi.shape[0]),
+             "split": "train", "n_cases": int(n_cases), "stride": int(stride),
+             "definition": "the encoder on every stride-th snapshot of each training case (true vorticity and "
+                           "kinematics), float16; estimator_fmu.recovery moves an ensemble lost for good to "
+                           "the mean of the states that fit the reading best",
+             "source": "training.train.calibration --catalogue"}
+    edit_card(folder, lambda card: card.__setitem__("recovery_catalogue", block))
+    return block
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", type=Path, required=True)
@@ -156,7 +204,20 @@ def main(argv=None) -> int:
     p.add_argument("--from-libeval", type=Path, default=None, help="the filter's residual variance from a libeval "
                    "JSON of the validation split (filter_residual); the encoded-truth error is kept as "
                    "loads_variance_encoded")
+    p.add_argument("--catalogue", type=int, default=None, metavar="STRIDE", help="write the recovery catalogue: "
+                   "the training split's encoded snapshots, every STRIDE-th (catalogue_states; with --write)")
     a = p.parse_args(argv)
+    if a.catalogue is not None:
+        from estimator_fmu.artifact import load_model
+
+        model = load_model(a.model)
+        ids = list(model.card["split"]["train"])
+        xi = catalogue_states(model, a.data or Path(model.card["dataset"]["path"]), ids, a.catalogue)
+        print(f"{xi.shape[0]} states of {len(ids)} training cases (stride {a.catalogue})")
+        if a.write:
+            write_catalogue(a.model, xi, a.catalogue, len(ids))
+            print(f"written to {a.model}")
+        return 0
     if a.isotropic_q:
         block = isotropic_process_noise(json.loads((a.model / "card.json").read_text())["process_noise"])
         print(json.dumps({k: v for k, v in block.items() if k not in ("Q", "Q_estimated")}, indent=1))

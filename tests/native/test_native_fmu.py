@@ -190,6 +190,9 @@ def test_state_table_and_named_errors(fmu):
     with FMU(fmu, "bad") as e:
         with pytest.raises(FMUCallError, match="adaptive_inflation: got 'anderson', expected one of 'none', 'enkf_n'"):
             e.initialize({"adaptive_inflation": "anderson"})
+    with FMU(fmu, "bad") as e:
+        with pytest.raises(FMUCallError, match="recovery_ratio"):
+            e.initialize({"recovery_ratio": -1.0})
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ STAMP    := $(VENV)/.installed
 export OMP_NUM_THREADS ?= 1
 export PIP_CACHE_DIR ?= $(HOME)/.cache/pip
 
-.PHONY: setup run fmus precursor figures test test-slow bench bench-pyshred data data-fixed train train-fixed lint clean
+.PHONY: setup run fmus precursor figures test test-slow bench bench-pyshred data data-fixed train train-fixed calibrate lint clean
 
 #: the shipped model `make run` co-simulates with (`make train` writes it)
 MODEL    ?= models/latentgust-cpu-v3
@@ -68,10 +68,25 @@ data: setup
 data-fixed: setup
 	$(BIN)/latentgust dataset --preset fixed-alpha --out data/fixed-alpha
 
-# the shipped default model (the POD config cpu-v3, ≤ 2 h on 2 cores); rerun the same target to resume
+# the shipped default model (the POD config cpu-v3, ≤ 2 h on 2 cores); rerun the same target to resume;
+# then the card's calibration, in the order the shipped card got it
 train: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/paper --config cpu-v3 --out models/latentgust-cpu-v3 \
 	  --note "$(TRAIN_NOTE)"
+	$(MAKE) calibrate CAL_MODEL=models/latentgust-cpu-v3
+
+# the card's filter calibration (docs/journal/2026-12-15-estimator-verification.md): the isotropic Q,
+# the loads' predictive error (the filter residual on validation seeds 0-1), the recovery catalogue
+CAL_MODEL ?= $(MODEL)
+calibrate: setup
+	$(BIN)/python -m training.train.calibration --model $(CAL_MODEL) --isotropic-q --write
+	$(BIN)/python -m orchestration.experiments.libeval --model $(CAL_MODEL) --data data/paper --split validation \
+	  --seeds 0 1 --set predictive_error=false --set innovation_gate=1000 --set recovery_ratio=0.0 \
+	  --json $(CAL_MODEL)/.calibration-libeval.json
+	$(BIN)/python -m training.train.calibration --model $(CAL_MODEL) --from-metrics \
+	  --from-libeval $(CAL_MODEL)/.calibration-libeval.json --write
+	rm -f $(CAL_MODEL)/.calibration-libeval.json
+	$(BIN)/python -m training.train.calibration --model $(CAL_MODEL) --data data/paper --catalogue 2 --write
 
 train-fixed: setup
 	OMP_NUM_THREADS=2 $(BIN)/latentgust train --data data/fixed-alpha --config fixed-alpha --out models/latentgust-fixed-alpha-v1

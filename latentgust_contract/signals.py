@@ -304,7 +304,8 @@ ESTIMATOR: tuple[Signal, ...] = (
     _out("rejected_total", "Integer", "1", "health: readings dropped by the innovation gate since the start"),
     _out("ensemble_status", "Integer", "1", "health: 0 ok, 1 collapsed ensemble (fmi2Warning); a non-finite "
          "ensemble is fmi2Error"),
-    _out("prior_inflation", "Real", "1", "health: the adaptive inflation factor of the last analysis (1: none)"),
+    _out("prior_inflation", "Real", "1", "health: the adaptive inflation factor of the last analysis (1: none)",
+         default=1.0),
     _out("recoveries", "Integer", "1", "health: times the ensemble was moved to the training catalogue since the "
          "start (recovery_ratio); each such cycle returns fmi2Warning with the misfits logged"),
     _calc("latent_dim", "Integer", "1", "latent dimension n of the model"),

@@ -286,7 +286,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[],
         else switch (r) {
             case VR_INNOVATION_RMS: v = s ? s->innovation_rms : 0.0; break;
             case VR_SPREAD: v = s ? s->spread : 0.0; break;
-            case VR_PRIOR_INFLATION: v = s ? s->prior_inflation : 0.0; break; /* the start value before a run */
+            case VR_PRIOR_INFLATION: v = s ? s->prior_inflation : 1.0; break; /* the start value before a run */
             case VR_INNOVATION_GATE: v = c->set.innovation_gate; break;
             case VR_COLLAPSE_FRACTION: v = c->set.collapse_fraction; break;
             case VR_INFLATION_VARIANCE: v = c->set.inflation_variance; break;

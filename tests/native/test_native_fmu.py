@@ -95,6 +95,10 @@ def test_parameter_defaults_are_the_tables(fmu):
                 got = e.string(v.name)
             want = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true", "String": str}[v.type](v.start)
             assert got == want and got == default(v.name), v.name
+        for v in md.modelVariables:  # the outputs before the first step: their start values (prior_inflation 1)
+            if v.causality == "output" and v.type in ("Real", "Integer") and v.start is not None and "[" not in v.name:
+                got = (e.real if v.type == "Real" else e.integer)([v.name])[0]
+                assert got == float(v.start), v.name
 
 
 def test_links_only_libc_and_libm(fmu, tmp_path):

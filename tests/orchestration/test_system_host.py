@@ -90,6 +90,9 @@ def hidden(tmp_path_factory) -> list[str]:
     unshare = shutil.which("unshare")
     empty = tmp_path_factory.mktemp("empty")
     targets = sorted({str(Path(sys.prefix).resolve()), str(ROOT.resolve())})
+    # a venv inside the checkout (make setup's .venv) is hidden with it: mounting over the checkout
+    # first would leave no mount point for the venv
+    targets = [t for t in targets if not any(t.startswith(o + "/") for o in targets)]
     script = "".join(f"mount --bind {empty} {t} && " for t in targets) + 'exec "$@"'
     prefix = [unshare or "unshare", "--mount", *([] if os.geteuid() == 0 else ["--map-root-user"]),
               "sh", "-c", script, "hidden"]

@@ -41,16 +41,7 @@ TAIL = 2.0  # c/U∞ at the end of a run over which the NIS is averaged
 
 def encoded_truth(model, result):
     """(S, n) float64: the encoder on the true snapshots and kinematics of one stored case."""
-    import torch
-
-    w = torch.as_tensor(np.asarray(model.normalise("vorticity", np.asarray(result.vorticity, np.float32)),
-                                   np.float32)[:, None])
-    kin = None
-    if model.card["architecture"]["kinematics"]:
-        kin = torch.as_tensor(np.stack([model.normalise("alpha", result.alpha),
-                                        model.normalise("alpha_dot", result.alpha_dot)], 1), dtype=torch.float32)
-    with torch.no_grad():
-        return model.encoder(w, kin).double().numpy()
+    return model.encode_truth(np.asarray(result.vorticity, np.float32), result.alpha, result.alpha_dot).double().numpy()
 
 
 def head(model, xi: np.ndarray, name: str) -> np.ndarray:
@@ -64,49 +55,41 @@ def head(model, xi: np.ndarray, name: str) -> np.ndarray:
 
 
 class Catalogue:
-    """Latent states of the training split with their pressure-head Cp (network units)."""
+    """Latent states of the training split (float32, not the card's float16) with their pressure-head Cp."""
 
     def __init__(self, model, data: Path, stride: int = 2):
-        from solver_fmu.io import load_result
+        from estimator_fmu.recovery import catalogue_cp
+        from training.train.calibration import catalogue_states
 
-        xi = [encoded_truth(model, load_result(data / "cases" / f"{cid}.nc"))[::stride]
-              for cid in model.card["split"]["train"]]
-        self.xi = np.concatenate(xi)
-        self.cp = head(model, self.xi, "cp")
-
-    def best(self, y: np.ndarray, R: np.ndarray, k: int) -> tuple[np.ndarray, float]:
-        """Indices of the ``k`` states fitting reading y best, and the best whitened misfit."""
-        from estimator_fmu.recovery import best_states, misfit
-
-        J = misfit(self.cp, y, R)
-        idx = best_states(J, k)
-        return idx, float(J[idx[0]])
+        self.xi = catalogue_states(model, data, list(model.card["split"]["train"]), stride).astype(np.float64)
+        self.cp = catalogue_cp(model, self.xi)
 
 
 class Recovery:
-    """The prototype recovery of the module docstring, called after each ``OnlineEstimator.step``."""
+    """The prototype of the module docstring, called after each ``OnlineEstimator.step``: the estimator's
+    rule (``estimator_fmu.recovery.Recovery``) with its constants open, on another catalogue, and with
+    the ensemble's misfit optionally from the head at the mean state (``members`` False)."""
 
     def __init__(self, catalogue: Catalogue, every: int = 10, ratio: float = 4.0, floor: float = 0.1,
                  persist: int = 3, k: int = 10, members: bool = True):
+        from estimator_fmu import recovery
+
         self.members = members
-        self.cat, self.every, self.ratio, self.floor, self.persist, self.k = catalogue, every, ratio, floor, persist, k
-        self.count, self.shifts = 0, 0
+        self.rule = recovery.Recovery(catalogue.xi, catalogue.cp, ratio, every=every, floor=floor, persist=persist,
+                                      k=k)
+
+    @property
+    def shifts(self) -> int:
+        return self.rule.total
 
     def __call__(self, est) -> bool:
-        if est.k % self.every:
+        if est.k % self.rule.every:  # the head only on the check's cycles
             return False
-        from estimator_fmu.recovery import misfit
-
-        y, R = est._last_y, est.hmm.observation.R.variances
-        cp = (head(est.model, est.E, "cp").mean(axis=0) if self.members
-              else head(est.model, est.E.mean(axis=0)[None], "cp")[0])
-        J_mean = float(misfit(cp[None], y, R)[0])
-        idx, J_best = self.cat.best(y, R, self.k)
-        self.count = self.count + 1 if (J_mean > self.floor and J_best * self.ratio < J_mean) else 0
-        if self.count < self.persist:
+        cp = head(est.model, est.E if self.members else est.E.mean(axis=0)[None], "cp")
+        target = self.rule.check(est.k, est._last_y, est.hmm.observation.R.variances, cp)
+        if target is None:
             return False
-        est.E = est.E - est.E.mean(axis=0) + self.cat.xi[idx].mean(axis=0)
-        self.count, self.shifts = 0, self.shifts + 1
+        est.E = est.E - est.E.mean(axis=0) + target
         return True
 
 
@@ -242,11 +225,9 @@ def main(argv=None) -> int:
                   **analog(model, a.data, a.split, a.seeds, stride=a.stride, every=a.every, ratio=a.ratio,
                            floor=a.floor, persist=a.persist, k=a.k, members=not a.at_mean)}
     if a.out:
-        from latentgust_contract.files import write_atomic
+        from solver_fmu.files import write_json_atomic
 
-        a.out.parent.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(result, indent=1).encode()
-        write_atomic("--out", str(a.out), lambda f: f.write(text))
+        write_json_atomic(a.out, result)
     return 0
 
 

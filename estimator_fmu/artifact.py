@@ -134,6 +134,19 @@ class TrainedModel:
     def denormalise(self, name: str, values):
         return denormalise(self.card["normalisation"], name, values)
 
+    def encode_truth(self, vorticity, alpha, alpha_dot) -> torch.Tensor:
+        """ξ = E(ω, α, α̇) (B, n) float32, no gradient: the encoder on physical snapshots ``vorticity``
+        (B, ny, nx) with their true kinematics (B,) each (used only when the architecture has the
+        kinematics branch): the one place a true flow becomes a latent state."""
+        w = np.asarray(self.normalise("vorticity", vorticity), np.float32)
+        kin = None
+        if self.card["architecture"]["kinematics"]:
+            kin = torch.as_tensor(np.stack([self.normalise("alpha", np.asarray(alpha)),
+                                            self.normalise("alpha_dot", np.asarray(alpha_dot))], 1),
+                                  dtype=torch.float32)
+        with torch.no_grad():
+            return self.encoder(torch.as_tensor(w[:, None]), kin)
+
     def denormalise_spread(self, name: str, std):
         """A standard deviation in network units → physical units (the scale only, no shift)."""
         return std * abs(_constants(self.card["normalisation"], name)[1])

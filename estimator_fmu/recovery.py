@@ -43,13 +43,13 @@ K = 10
 FILE = "catalogue.safetensors"
 
 
-def catalogue_cp(model) -> np.ndarray:
-    """(N, d) the pressure head on the model's catalogue states, network units, float64: the table both
-    units compare readings with (``fastpath.DenseStack``, the session's own head)."""
+def catalogue_cp(model, xi: np.ndarray | None = None) -> np.ndarray:
+    """(N, d) the pressure head on the model's catalogue states (or on ``xi`` (N, n)), network units,
+    float64: the table both units compare readings with (``fastpath.DenseStack``, the session's own head)."""
     from .fastpath import DenseStack
     from .networks import LOADS_OUTPUTS
 
-    xi = np.asarray(model.catalogue, np.float64)
+    xi = np.asarray(model.catalogue if xi is None else xi, np.float64)
     head = DenseStack(model.loads, np.float64, xi.shape[0], backend="numpy")
     return np.array(head(xi)[:, LOADS_OUTPUTS["cp"]], copy=True)
 
@@ -68,11 +68,16 @@ def best_states(J: np.ndarray, k: int = K) -> np.ndarray:
 @dataclass
 class Recovery:
     """The check's state over one run. ``xi`` (N, n): catalogue states; ``cp`` (N, d): their pressure
-    head (network units); ``ratio`` > 0."""
+    head (network units); ``ratio`` > 0. The estimator uses the module's constants; ``every``,
+    ``floor``, ``persist`` and ``k`` are open for studies (``bench/alpha_loss.py``)."""
 
     xi: np.ndarray
     cp: np.ndarray
     ratio: float
+    every: int = EVERY
+    floor: float = FLOOR
+    persist: int = PERSIST
+    k: int = K
     count: int = 0
     total: int = 0
     last: tuple[float, float] = field(default=(float("nan"), float("nan")))
@@ -80,17 +85,17 @@ class Recovery:
     def check(self, k: int, y: np.ndarray, R: np.ndarray, cp_members: np.ndarray) -> np.ndarray | None:
         """At cycle k: the target mean state when the ensemble must move, else None. ``y`` and ``R``:
         the pressure reading and Σ_y (d,); ``cp_members`` (M, d): the analysis members' pressure head."""
-        if k % EVERY:
+        if k % self.every:
             return None
         if not np.any(~np.isnan(y)):
             self.count = 0
             return None
         J_e = float(misfit(cp_members.mean(axis=0)[None], y, R)[0])
         J = misfit(self.cp, y, R)
-        idx = best_states(J)
+        idx = best_states(J, self.k)
         self.last = (J_e, float(J[idx[0]]))
-        self.count = self.count + 1 if (J_e > FLOOR and self.ratio * J[idx[0]] < J_e) else 0
-        if self.count < PERSIST:
+        self.count = self.count + 1 if (J_e > self.floor and self.ratio * J[idx[0]] < J_e) else 0
+        if self.count < self.persist:
             return None
         self.count = 0
         self.total += 1

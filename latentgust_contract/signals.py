@@ -346,6 +346,8 @@ CP = names("Cp", signals=SOLVER)
 EST = [f"{q}_{s}" for q in LOADS for s in ("mean", "std")]
 CP_EST = names("Cp_mean", "Cp_std")
 HEALTH = ["innovation_rms", "spread"]
+#: the estimator's integer health outputs (both units have them; the master records them)
+HEALTH_COUNTS = ["n_assimilated", "n_rejected", "ensemble_status", "recoveries"]
 
 
 def case_parameters(case) -> dict:

@@ -77,17 +77,8 @@ def plot_run(res: CosimResult, path: str | Path, decoded_truth: np.ndarray | Non
 def encoded_truth(res: CosimResult, model):
     """The true snapshots encoded by ``model`` (a loaded artifact), ξ = E(ω_true, α̃, α̃̇), a
     float32 tensor (S, n); the kinematics are the truth's at the snapshot times."""
-    import torch
-
     idx = [int(np.argmin(np.abs(res.t - t))) for t in res.fields_t]
-    omega = torch.as_tensor(np.asarray(model.normalise("vorticity", res.true_fields), np.float32)[:, None])
-    kin = None
-    if model.card["architecture"]["kinematics"]:
-        kin = np.stack([model.normalise("alpha", res.truth["alpha"][idx]),
-                        model.normalise("alpha_dot", res.truth["alpha_dot"][idx])], 1)
-        kin = torch.as_tensor(kin, dtype=torch.float32)
-    with torch.no_grad():
-        return model.encoder(omega, kin)
+    return model.encode_truth(res.true_fields, res.truth["alpha"][idx], res.truth["alpha_dot"][idx])
 
 
 def decoded_truth(res: CosimResult, model_path: str | Path) -> np.ndarray:
@@ -158,7 +149,7 @@ def health(res: CosimResult) -> dict:
     col = np.asarray(e.get("ensemble_status", [0]), int)
     rec = np.asarray(e.get("recoveries", [0]), int)
     return {"readings_rejected": int(rej.sum()), "cycles_with_rejections": int(np.count_nonzero(rej)),
-            "recoveries": int(rec.max()) if rec.size else 0,
+            "recoveries": int(rec.max(initial=0)),
             "cycles_collapsed": int(np.count_nonzero(col == 1)),
             "first_collapsed_t": float(res.t[np.argmax(col == 1)]) if np.any(col == 1) else None}
 

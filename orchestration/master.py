@@ -32,7 +32,7 @@ import numpy as np
 
 from latentgust_contract.card import CardSummary, wake_parameter
 from latentgust_contract.case import CosimCase
-from latentgust_contract.signals import CP, CP_EST, EST, HEALTH, LOADS, N_SENSORS, case_parameters, names
+from latentgust_contract.signals import CP, CP_EST, EST, HEALTH, HEALTH_COUNTS, LOADS, N_SENSORS, case_parameters, names
 from latentgust_contract.signals import SOLVER as _SOLVER
 
 from .errors import CosimError, ModelCardMismatchError, ModelNotFoundError
@@ -42,11 +42,9 @@ from .sensor_fmu.unit import SensorUnit
 from .sensors import Observation, PivSensor, SensorChain
 from .slices import check_slices, estimator_parameter, resolve, solver_slice_x, variable_names
 
-__all__ = ["CP", "CP_EST", "EST", "HEALTH", "LOADS", "N_SENSORS", "CosimCase", "CosimResult", "PivSensor", "errors",
-           "run", "solver_parameters", "check_against_card"]
+__all__ = ["CP", "CP_EST", "EST", "HEALTH", "HEALTH_COUNTS", "LOADS", "N_SENSORS", "CosimCase", "CosimResult",
+           "PivSensor", "errors", "run", "solver_parameters", "check_against_card"]
 LOADS = list(LOADS)
-#: the estimator's integer health outputs the record takes (the Python and the native unit both have them)
-HEALTH_COUNTS = ["n_assimilated", "n_rejected", "ensemble_status", "recoveries"]
 
 
 class Plant(Protocol):

@@ -40,9 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from latentgust_contract.signals import HEALTH_COUNTS
 from solver_fmu.files import temporary_sibling
-
-from .master import HEALTH_COUNTS
 
 _NUM = {"type": "number"}
 _EST = {"type": "object", "properties": {k: _NUM for k in ("mean", "std", "lower", "upper")}}
@@ -56,10 +55,8 @@ SCHEMAS = {
     "latentgust.PressureEstimate": {"type": "object", "properties": {"t": _NUM, "mean": {"type": "array"},
                                                                      "std": {"type": "array"}}},
     "latentgust.Health": {"type": "object", "properties": {"t": _NUM, "innovation_rms": {"type": ["number", "null"]},
-                                                           "spread": _NUM, "n_assimilated": {"type": "integer"},
-                                                           "n_rejected": {"type": "integer"},
-                                                           "ensemble_status": {"type": "integer"},
-                                                           "recoveries": {"type": "integer"}}},
+                                                           "spread": _NUM,
+                                                           **{h: {"type": "integer"} for h in HEALTH_COUNTS}}},
     # vorticity on vertical slices: x of each slice, y of its nodes (the crop's rows), values[slice][node]
     "latentgust.Slices": {"type": "object", "properties": {
         "t": _NUM, "x": {"type": "array", "items": _NUM}, "y": {"type": "array", "items": _NUM},

@@ -25,7 +25,7 @@ from ..filters import EnKF, Inflation, Variant, gate
 from ..models import HMM, InitialEnsemble, Observation
 from ..networks import LOADS_OUTPUTS
 from ..observations import column_vorticity, concat, masked_vorticity, slice_mask
-from ..recovery import PERSIST, Recovery, catalogue_cp
+from ..recovery import Recovery, catalogue_cp
 
 VARIANTS = {"auto": Variant.AUTO, "senkf": Variant.SENKF, "es": Variant.ES_ENKF}
 ADAPTIVE = {"none": Inflation.FIXED, "enkf_n": Inflation.ENKF_N, "innovation": Inflation.INNOVATION}
@@ -222,7 +222,7 @@ class OnlineEstimator:
             self.E = self.E + (target - self.E.mean(axis=0))
             J_e, J_b = self.recovery.last
             self.messages.append(f"cycle {k}: ensemble moved to the training catalogue (whitened Cp misfit "
-                                 f"{J_e:.3g}, the catalogue's best {J_b:.3g}, {PERSIST} checks in a row)")
+                                 f"{J_e:.3g}, the catalogue's best {J_b:.3g}, {self.recovery.persist} checks in a row)")
 
     def _drop_stuck(self, y: np.ndarray, k: int) -> np.ndarray:
         """Readings bit-identical to the previous cycle's for ``stuck_cycles`` cycles in a row are

@@ -9,11 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
+from latentgust_contract.signals import ESTIMATOR_BY_NAME
+
 from ..errors import ConfigError
 
 _D = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
-VARIANTS = {"auto": 0, "senkf": 1, "es": 2}
-ADAPTIVE = {"none": 0, "enkf_n": 1, "innovation": 2}
+#: a String parameter's value → the C enum: its index among the signal table's choices (as lgn_fmi2.c maps it)
+VARIANTS = {c: i for i, c in enumerate(ESTIMATOR_BY_NAME["variant"].choices)}
+ADAPTIVE = {c: i for i, c in enumerate(ESTIMATOR_BY_NAME["adaptive_inflation"].choices)}
 N_SENSORS = 11
 
 
@@ -163,8 +166,6 @@ class Session:
 
     def __init__(self, core: Core, **settings):
         """``settings``: the FMU's parameters by their signal-table names (the table's defaults for the others)."""
-        from latentgust_contract.signals import ESTIMATOR_BY_NAME
-
         unknown = set(settings) - set(FIELDS)
         if unknown:
             raise ConfigError("native session settings", sorted(unknown), f"names among {sorted(FIELDS)}")

@@ -41,13 +41,9 @@ def case_errors(model, vorticity: np.ndarray, loads: dict[str, np.ndarray], chun
     outs = []
     with torch.no_grad():
         for a in range(0, S, chunk):
-            w = torch.as_tensor(np.asarray(model.normalise("vorticity", vorticity[a:a + chunk]), np.float32)[:, None])
-            kin = None
-            if model.card["architecture"]["kinematics"]:
-                kin = torch.as_tensor(np.stack([model.normalise("alpha", loads["alpha"][a:a + chunk]),
-                                                model.normalise("alpha_dot", loads["alpha_dot"][a:a + chunk])], 1),
-                                      dtype=torch.float32)
-            outs.append(model.loads(model.encoder(w, kin)).double().numpy())
+            c = slice(a, a + chunk)
+            outs.append(model.loads(model.encode_truth(vorticity[c], loads["alpha"][c], loads["alpha_dot"][c]))
+                        .double().numpy())
     L = np.concatenate(outs)
     return {q: np.asarray(model.denormalise(norm, L[:, LOADS_OUTPUTS[head]][:, 0]), float) - np.asarray(loads[q], float)
             for q, (head, norm) in QUANTITIES.items()}
@@ -146,10 +142,9 @@ def add_to_card(folder: Path, block: dict) -> dict:
 
 
 def catalogue_states(model, data: Path, ids: list[str], stride: int) -> np.ndarray:
-    """(N, n) float16: the encoder on every ``stride``-th snapshot of the cases ``ids`` (their true
-    vorticity and kinematics), in case order then time order."""
-    import torch
-
+    """(N, n) float32: the encoder on every ``stride``-th snapshot of the cases ``ids`` (their true
+    vorticity and kinematics), in case order then time order; :func:`write_catalogue` stores them as
+    float16 (3 digits: a target for a move, which the filter refines)."""
     from solver_fmu.io import load_result
 
     if stride < 1:
@@ -157,16 +152,9 @@ def catalogue_states(model, data: Path, ids: list[str], stride: int) -> np.ndarr
     out = []
     for cid in ids:
         r = load_result(Path(data) / "cases" / f"{cid}.nc")
-        w = np.asarray(r.vorticity, np.float32)[::stride]
-        kin = None
-        if model.card["architecture"]["kinematics"]:
-            kin = torch.as_tensor(np.stack([model.normalise("alpha", r.alpha[::stride]),
-                                            model.normalise("alpha_dot", r.alpha_dot[::stride])], 1),
-                                  dtype=torch.float32)
-        with torch.no_grad():
-            xi = model.encoder(torch.as_tensor(np.asarray(model.normalise("vorticity", w), np.float32)[:, None]), kin)
+        xi = model.encode_truth(np.asarray(r.vorticity, np.float32)[::stride], r.alpha[::stride], r.alpha_dot[::stride])
         out.append(xi.numpy())
-    return np.concatenate(out).astype(np.float16)  # 3 digits: a target for a move, refined by the filter
+    return np.concatenate(out)
 
 
 def write_catalogue(folder: Path, xi: np.ndarray, stride: int, n_cases: int) -> dict:

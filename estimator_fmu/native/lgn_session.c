@@ -210,6 +210,17 @@ static int check_ensemble(lgn_session *s, int k) {
     return 0;
 }
 
+/* mean over the read sensors (y not NaN, du of them) of (c_j - y_j)^2 / R_j: the recovery's misfit J */
+static double misfit(const double *c, const double *y, const double *R, int du) {
+    double J = 0.0;
+    for (int j = 0; j < LGN_N_SENSORS; ++j) {
+        if (isnan(y[j])) continue;
+        double r = c[j] - y[j];
+        J += r * r / R[j];
+    }
+    return J / du;
+}
+
 /* The recovery check of cycle k (estimator_fmu.recovery): y the pressure reading as assimilated (NaN:
  * missing, gated or stuck), s->L the analysis members' loads head (publish). Returns 1 when the
  * ensemble was moved to the mean of the LGN_RECOVERY_K catalogue states that fit y best. */
@@ -222,25 +233,17 @@ static int recover(lgn_session *s, const double *y, int k) {
         s->recovery_count = 0;
         return 0;
     }
-    double Je = 0.0;
+    double cbar[LGN_N_SENSORS]; /* the members' mean pressure head */
     for (int j = 0; j < d; ++j) {
-        if (isnan(y[j])) continue;
         double c = 0.0;
         for (int i = 0; i < M; ++i) c += s->L[(size_t)i * LGN_N_LOADS + j];
-        double r = c / M - y[j];
-        Je += r * r / s->R[j];
+        cbar[j] = c / M;
     }
-    Je /= du;
+    double Je = misfit(cbar, y, s->R, du);
     int best[LGN_RECOVERY_K], nb = 0; /* ascending misfit; ties: the lower index first */
     double Jb[LGN_RECOVERY_K];
     for (int c = 0; c < m->n_catalogue; ++c) {
-        double J = 0.0;
-        for (int j = 0; j < d; ++j) {
-            if (isnan(y[j])) continue;
-            double r = m->catalogue_cp[(size_t)c * d + j] - y[j];
-            J += r * r / s->R[j];
-        }
-        J /= du;
+        double J = misfit(m->catalogue_cp + (size_t)c * d, y, s->R, du);
         if (nb == LGN_RECOVERY_K && !(J < Jb[nb - 1])) continue;
         int p = nb < LGN_RECOVERY_K ? nb++ : nb - 1;
         while (p > 0 && J < Jb[p - 1]) {
